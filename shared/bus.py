@@ -1,0 +1,377 @@
+"""The one way to join the bus: session configuration and the node helper.
+
+A node opens one Zenoh session, declares a liveliness token, publishes typed
+messages and receives typed, validated messages. Malformed payloads are counted
+and logged once per kind of fault; they never reach the service or crash it.
+Images go latest-only (a ring of one) so a slow consumer never builds a
+backlog; small messages queue FIFO.
+
+Defaults: client of a router at tcp/127.0.0.1:7447, multicast scouting off
+(it does not cross Docker networks). Override with --connect/--listen/--mode/
+--cfg or DUCKIEFOLLOW_CONNECT/_LISTEN/_MODE/_CONFIG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import logging
+import os
+import signal
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Iterator, Optional
+
+import zenoh
+
+from shared import keys, schema
+
+DEFAULT_ROUTER = "tcp/127.0.0.1:7447"
+FIFO_DEPTH = 256  # small messages; past this the oldest is dropped and counted
+
+log = logging.getLogger("duckiefollow.bus")
+
+
+# --- configuration -------------------------------------------------------------
+
+
+def add_bus_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    group = parser.add_argument_group("bus")
+    env = os.environ.get
+    group.add_argument("--connect", action="append", default=None,
+                       help=f"endpoint to connect to, repeatable (env DUCKIEFOLLOW_CONNECT, comma-separated; default {DEFAULT_ROUTER})")
+    group.add_argument("--listen", action="append", default=None,
+                       help="endpoint to listen on, repeatable (env DUCKIEFOLLOW_LISTEN)")
+    group.add_argument("--mode", choices=("client", "peer", "router"), default=env("DUCKIEFOLLOW_MODE", "client"),
+                       help="Zenoh mode (env DUCKIEFOLLOW_MODE; default client)")
+    group.add_argument("--cfg", default=env("DUCKIEFOLLOW_CONFIG"),
+                       help="Zenoh JSON5 config file; flags above override it (env DUCKIEFOLLOW_CONFIG)")
+    group.add_argument("--robot", default=env("DUCKIEFOLLOW_ROBOT", keys.DEFAULT_ROBOT),
+                       help="robot namespace in the keys (env DUCKIEFOLLOW_ROBOT)")
+    return parser
+
+
+def _endpoints(flag_values: Optional[list[str]], env_name: str) -> Optional[list[str]]:
+    if flag_values:
+        return [e for value in flag_values for e in value.split(",") if e]
+    value = os.environ.get(env_name)
+    if value:
+        return [e for e in value.split(",") if e]
+    return None
+
+
+def zenoh_config(args: Optional[argparse.Namespace] = None) -> zenoh.Config:
+    """A Zenoh config from the parsed bus args (or the environment alone)."""
+    if args is None:
+        args = add_bus_args(argparse.ArgumentParser()).parse_args([])
+    if args.cfg:
+        if not os.path.exists(args.cfg):
+            raise FileNotFoundError(f"Zenoh config file not found: {args.cfg}")
+        conf = zenoh.Config.from_file(args.cfg)
+    else:
+        conf = zenoh.Config()
+    mode = args.mode
+    conf.insert_json5("mode", json.dumps(mode))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    connect = _endpoints(args.connect, "DUCKIEFOLLOW_CONNECT")
+    listen = _endpoints(args.listen, "DUCKIEFOLLOW_LISTEN")
+    if connect is None and mode == "client" and not args.cfg:
+        connect = [DEFAULT_ROUTER]
+    if connect is not None:
+        conf.insert_json5("connect/endpoints", json.dumps(connect))
+    if listen is not None:
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
+    return conf
+
+
+def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.INFO,
+        format=f"%(asctime)s {name} %(levelname)s %(message)s",
+        datefmt="%H:%M:%S",
+    )
+    return logging.getLogger(f"duckiefollow.{name}")
+
+
+# --- counters ------------------------------------------------------------------
+
+
+@dataclass
+class KeyStats:
+    received: int = 0
+    malformed: int = 0
+    dropped_stale: int = 0  # replaced in a latest-only ring or pushed out of a full FIFO
+    bytes: int = 0
+    fault_kinds: set = field(default_factory=set)
+
+
+# --- subscriptions -------------------------------------------------------------
+
+
+@dataclass
+class Received:
+    key: str
+    msg: schema.Message
+    topic: keys.Topic
+    received_at: float  # wall clock when it arrived here
+
+    @property
+    def age_s(self) -> float:
+        wall = getattr(self.msg, "wall_time", 0.0)
+        return time.time() - wall if wall else 0.0
+
+
+class Subscription:
+    """Typed messages from one key expression, latest-only or FIFO."""
+
+    def __init__(self, node: "Node", topic: keys.Topic, key_expr: str, latest_only: bool):
+        self.node, self.topic, self.key_expr = node, topic, key_expr
+        self._queue: collections.deque[Received] = collections.deque(maxlen=1 if latest_only else FIFO_DEPTH)
+        self._zsub = None
+
+    def _on_sample(self, sample: "zenoh.Sample") -> None:
+        key = str(sample.key_expr)
+        payload = sample.payload.to_bytes()
+        stats = self.node.stats_for(key)
+        stats.received += 1
+        stats.bytes += len(payload)
+        try:
+            msg = schema.decode(payload, self.topic.type, key)
+        except schema.SchemaError as err:
+            stats.malformed += 1
+            if err.kind not in stats.fault_kinds:
+                stats.fault_kinds.add(err.kind)
+                self.node.log.warning("dropped malformed message: %s (further ones of this kind are only counted)", err)
+            return
+        with self.node._cond:
+            if len(self._queue) == self._queue.maxlen:
+                stats.dropped_stale += 1
+            self._queue.append(Received(key, msg, self.topic, time.time()))
+            self.node._cond.notify_all()
+
+    def pending(self) -> int:
+        return len(self._queue)
+
+    def take(self) -> Optional[Received]:
+        with self.node._cond:
+            return self._queue.popleft() if self._queue else None
+
+    def recv(self, timeout: Optional[float] = None) -> Optional[Received]:
+        """The next message, waiting up to ``timeout`` s (None: until shutdown)."""
+        deadline = None if timeout is None else time.monotonic() + timeout
+        with self.node._cond:
+            while not self._queue:
+                if self.node.stopping:
+                    return None
+                remaining = None if deadline is None else deadline - time.monotonic()
+                if remaining is not None and remaining <= 0:
+                    return None
+                self.node._cond.wait(0.1 if remaining is None else min(remaining, 0.1))
+            return self._queue.popleft()
+
+
+class Node:
+    """One process on the bus. Use as a context manager::
+
+        with Node("lane", args) as node:
+            images = node.subscribe(keys.CAMERA_IMAGE)
+            lanes = node.publisher(keys.LANE)
+            while node.ok():
+                frame = images.recv(timeout=0.5)
+                ...
+    """
+
+    def __init__(self, name: str, args: Optional[argparse.Namespace] = None, *,
+                 robot: Optional[str] = None, handle_signals: bool = True, verbose: bool = False):
+        self.name = name
+        self.args = args
+        self.robot = robot or (getattr(args, "robot", None) if args else None) or keys.DEFAULT_ROBOT
+        self.log = logging.getLogger(f"duckiefollow.{name}")
+        self.stats: dict[str, KeyStats] = collections.defaultdict(KeyStats)
+        self._stop = threading.Event()
+        self._cond = threading.Condition()
+        self._subs: list[Subscription] = []
+        self._declared: list = []  # zenoh entities to undeclare, in order
+        self._handle_signals = handle_signals
+        self.session: Optional[zenoh.Session] = None
+
+    # lifecycle
+
+    def __enter__(self) -> "Node":
+        self.session = zenoh.open(zenoh_config(self.args))
+        self._token = self.session.liveliness().declare_token(keys.alive_key(self.name, self.robot))
+        if self._handle_signals and threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                signal.signal(sig, self._on_signal)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def _on_signal(self, signum, _frame) -> None:
+        self.log.info("received %s, shutting down", signal.Signals(signum).name)
+        self.stop()
+
+    def stop(self) -> None:
+        self._stop.set()
+        with self._cond:
+            self._cond.notify_all()
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    def ok(self) -> bool:
+        return not self._stop.is_set()
+
+    def sleep(self, seconds: float) -> bool:
+        """Sleep, waking early on shutdown; returns ok()."""
+        self._stop.wait(seconds)
+        return self.ok()
+
+    def close(self) -> None:
+        """Undeclare everything, then close the session (a callback subscriber
+        left declared can hang the process at exit)."""
+        self.stop()
+        if self.session is None:
+            return
+        for entity in reversed(self._declared):
+            try:
+                entity.undeclare()
+            except Exception as err:  # already gone with the session: nothing to leak
+                self.log.debug("undeclare failed: %s", err)
+        self._declared.clear()
+        try:
+            self._token.undeclare()
+        except Exception:
+            pass
+        self.session.close()
+        self.session = None
+
+    # counters
+
+    def stats_for(self, key: str) -> KeyStats:
+        return self.stats[key]
+
+    def malformed_total(self) -> int:
+        return sum(s.malformed for s in self.stats.values())
+
+    # publishing
+
+    def publisher(self, topic: keys.Topic, **fmt) -> "TypedPublisher":
+        key = topic.key(robot=fmt.pop("robot", self.robot), **fmt)
+        if "*" in key:
+            raise ValueError(f"cannot publish on a wildcard key {key!r}: name the tracker")
+        zpub = self.session.declare_publisher(
+            key,
+            congestion_control=zenoh.CongestionControl.DROP if topic.latest_only else zenoh.CongestionControl.BLOCK,
+            priority=zenoh.Priority.DATA if topic.latest_only else zenoh.Priority.INTERACTIVE_HIGH,
+            express=not topic.latest_only,
+        )
+        self._declared.append(zpub)
+        return TypedPublisher(self, topic, key, zpub)
+
+    # subscribing
+
+    def subscribe(self, topic: keys.Topic, *, key_expr: Optional[str] = None,
+                  latest_only: Optional[bool] = None, **fmt) -> Subscription:
+        key_expr = key_expr or topic.key(robot=fmt.pop("robot", self.robot), **fmt)
+        sub = Subscription(self, topic, key_expr, topic.latest_only if latest_only is None else latest_only)
+        sub._zsub = self.session.declare_subscriber(key_expr, sub._on_sample)
+        self._declared.append(sub._zsub)
+        self._subs.append(sub)
+        return sub
+
+    def events(self, timeout: float = 0.5) -> Iterator[Optional[Received]]:
+        """Every message from every subscription in arrival order per queue;
+        yields None after ``timeout`` s with nothing new, so a loop can run its
+        watchdog. Ends on shutdown."""
+        while self.ok():
+            got = None
+            with self._cond:
+                for sub in self._subs:
+                    if sub._queue:
+                        got = sub._queue.popleft()
+                        break
+                if got is None:
+                    self._cond.wait(timeout)
+                    for sub in self._subs:
+                        if sub._queue:
+                            got = sub._queue.popleft()
+                            break
+            yield got
+
+    # liveliness
+
+    def watch_alive(self, key_expr: str, on_change: Callable[[str, bool], None]):
+        """Call ``on_change(key, alive)`` for each liveliness token matching
+        ``key_expr``, including those alive already."""
+
+        def _cb(sample: "zenoh.Sample") -> None:
+            on_change(str(sample.key_expr), sample.kind == zenoh.SampleKind.PUT)
+
+        lsub = self.session.liveliness().declare_subscriber(key_expr, _cb, history=True)
+        self._declared.append(lsub)
+        return lsub
+
+    def alive(self, key_expr: str, timeout: float = 1.0) -> list[str]:
+        """Keys of the liveliness tokens matching ``key_expr`` right now."""
+        replies = self.session.liveliness().get(key_expr, timeout=timeout)
+        return sorted({str(r.ok.key_expr) for r in replies if r.ok is not None})
+
+    # request / reply
+
+    def queryable(self, key_expr: str, request_type: type[schema.Message],
+                  handler: Callable[[schema.Message], schema.Message],
+                  error_reply: Callable[[str], schema.Message]):
+        """Answer queries on ``key_expr``: the payload decodes to
+        ``request_type``, ``handler`` returns the reply message. A malformed
+        request gets ``error_reply(text)``, never an exception."""
+
+        def _cb(query: "zenoh.Query") -> None:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                request = schema.decode(payload, request_type, key_expr)
+                reply = handler(request)
+            except schema.SchemaError as err:
+                self.log.warning("bad request on %s: %s", key_expr, err)
+                reply = error_reply(str(err))
+            except Exception as err:  # a handler bug must not take the node down
+                self.log.exception("request on %s failed", key_expr)
+                reply = error_reply(f"{type(err).__name__}: {err}")
+            query.reply(key_expr, schema.encode(reply))
+
+        q = self.session.declare_queryable(key_expr, _cb)
+        self._declared.append(q)
+        return q
+
+    def request(self, key_expr: str, request: schema.Message, reply_type: type[schema.Message],
+                timeout: float = 10.0) -> schema.Message:
+        replies = list(self.session.get(key_expr, payload=schema.encode(request), timeout=timeout))
+        for reply in replies:
+            if reply.ok is not None:
+                return schema.decode(reply.ok.payload.to_bytes(), reply_type, key_expr)
+        raise TimeoutError(f"no reply on {key_expr} within {timeout} s (is the service running?)")
+
+
+class TypedPublisher:
+    def __init__(self, node: Node, topic: keys.Topic, key: str, zpub):
+        self.node, self.topic, self.key, self._zpub = node, topic, key, zpub
+        self.sent = 0
+
+    def put(self, msg: schema.Message) -> None:
+        if not isinstance(msg, self.topic.type):
+            raise TypeError(f"{self.key} carries {self.topic.type.__name__}, not {type(msg).__name__}")
+        if isinstance(msg, schema.Stamped):
+            schema.stamp_now(msg)
+        self._zpub.put(schema.encode(msg))
+        self.sent += 1
+
+    def has_subscribers(self) -> bool:
+        """True when someone listens (debug images are only made then)."""
+        try:
+            return bool(self._zpub.matching_status.matching)
+        except Exception:
+            return True

@@ -1,0 +1,365 @@
+"""Every message that crosses the bus: typed, versioned, msgpack-encoded.
+
+Rules (see DESIGN.md, "Messages"):
+- A message is a msgpack map. Fields are only ever added, with a default, so an
+  old recording still decodes; a retired field keeps its name and is marked
+  deprecated in its comment. Unknown fields are ignored (forward compatible).
+- Decoding validates types, shapes and ranges and raises ``SchemaError`` naming
+  the key, the field and the fault. Nothing else escapes ``decode``.
+- Every message derived from a camera frame carries that frame's ``seq`` and sim
+  ``stamp``, and ``wall_time``: the wall clock when it was published (the node
+  helper fills it in), so latency and staleness can be measured at any tap.
+
+This module must import in the sim's environment (numpy 1.23, no OpenCV, no
+torch), so it depends on msgspec alone.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Annotated, Literal, Optional
+
+import msgspec
+
+SCHEMA_VERSION = 1
+
+# A payload bigger than this is refused before decoding: 640x480 bgr8 is 0.92 MB,
+# so this leaves room for 1280x960 and rejects garbage that claims gigabytes.
+MAX_PAYLOAD_BYTES = 8 * 1024 * 1024
+
+NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
+Unit = Annotated[float, msgspec.Meta(ge=0.0, le=1.0)]
+Positive = Annotated[float, msgspec.Meta(gt=0.0)]
+NonNeg = Annotated[float, msgspec.Meta(ge=0.0)]
+# Bins: -1 means "unknown"; 0..4 are the paper's five classes (see shared.bins).
+Bin = Annotated[int, msgspec.Meta(ge=-1, le=4)]
+
+
+class SchemaError(ValueError):
+    """A payload that is not a valid message: names the key, field and fault."""
+
+    def __init__(self, key: str, field: str, fault: str):
+        self.key, self.field, self.fault = key, field, fault
+        super().__init__(f"{key or '<no key>'}: field {field!r}: {fault}")
+
+    @property
+    def kind(self) -> str:
+        """A short label for rate-limited logging: one line per kind of fault."""
+        return f"{self.field}: {self.fault.split(',')[0].split(' - ')[0]}"
+
+
+def _finite_fault(name: str, value) -> Optional[str]:
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"{name}: must be finite, got {value!r}"
+    if isinstance(value, (list, tuple)):
+        for i, item in enumerate(value):
+            fault = _finite_fault(f"{name}[{i}]", item)
+            if fault:
+                return fault
+    return None
+
+
+class Message(msgspec.Struct, kw_only=True, omit_defaults=False):
+    """Base of every message. Floats must be finite unless a field opts out by
+    naming itself in ``_may_be_nonfinite``."""
+
+    v: int = SCHEMA_VERSION
+
+    _may_be_nonfinite = ()
+
+    def __post_init__(self) -> None:
+        for name in self.__struct_fields__:
+            if name in self._may_be_nonfinite:
+                continue
+            fault = _finite_fault(name, getattr(self, name))
+            if fault:
+                raise ValueError(fault)
+        self.check()
+
+    def check(self) -> None:
+        """Cross-field checks; subclasses override and raise ValueError."""
+
+
+class Stamped(Message, kw_only=True):
+    """A message tied to a camera frame: its seq, its sim time and when it left."""
+
+    seq: NonNegInt = 0
+    stamp: NonNeg = 0.0  # sim time of the frame, seconds
+    wall_time: NonNeg = 0.0  # time.time() at publish
+
+
+# --- small value types ---------------------------------------------------------
+
+
+class Pose2D(msgspec.Struct, kw_only=True):
+    """A pose on the ground plane, in metres and radians.
+
+    World frame: x east, y north (y = -z of the simulator's [x, 0, z]), theta
+    counter-clockwise from +x. Converting from the simulator is the sim's job.
+    """
+
+    x: float
+    y: float
+    theta: float
+
+    def __post_init__(self):
+        for name in ("x", "y", "theta"):
+            fault = _finite_fault(name, getattr(self, name))
+            if fault:
+                raise ValueError(fault)
+
+
+class Box(msgspec.Struct, kw_only=True):
+    """An axis-aligned image box in pixels: (x0, y0) top-left, (x1, y1) bottom-right."""
+
+    x0: float
+    y0: float
+    x1: float
+    y1: float
+    label: str = ""
+
+    def __post_init__(self):
+        for name in ("x0", "y0", "x1", "y1"):
+            fault = _finite_fault(name, getattr(self, name))
+            if fault:
+                raise ValueError(fault)
+        if self.x1 < self.x0 or self.y1 < self.y0:
+            raise ValueError(f"box corners out of order: {self}")
+
+
+# --- camera ----------------------------------------------------------------------
+
+
+class Image(Stamped, kw_only=True):
+    """One camera frame. ``bgr8`` is raw row-major bytes, ``jpeg`` a JPEG file."""
+
+    width: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    height: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    encoding: Literal["bgr8", "jpeg"] = "bgr8"
+    data: bytes
+
+    def check(self) -> None:
+        if self.encoding == "bgr8":
+            expected = self.width * self.height * 3
+            if len(self.data) != expected:
+                raise ValueError(
+                    f"data: bgr8 {self.width}x{self.height} needs {expected} bytes, got {len(self.data)}"
+                )
+        elif not self.data.startswith(b"\xff\xd8"):
+            raise ValueError("data: jpeg payload does not start with the JPEG SOI marker")
+
+
+class CameraInfo(Stamped, kw_only=True):
+    """Pinhole intrinsics plus how the camera is mounted (ground projection needs both)."""
+
+    width: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    height: Annotated[int, msgspec.Meta(ge=1, le=4096)]
+    K: Annotated[list[float], msgspec.Meta(min_length=9, max_length=9)]  # row-major 3x3
+    D: list[float] = []  # distortion (plumb bob); empty means none
+    camera_height_m: Positive  # optical centre above the ground
+    camera_pitch_rad: float  # downward tilt of the optical axis, positive looks down
+    camera_forward_m: float = 0.0  # optical centre ahead of the axle centre
+
+    def check(self) -> None:
+        if self.K[0] <= 0 or self.K[4] <= 0:
+            raise ValueError(f"K: focal lengths must be positive, got fx={self.K[0]} fy={self.K[4]}")
+
+
+# --- perception ------------------------------------------------------------------
+
+
+class LaneEstimate(Stamped, kw_only=True):
+    """Where the follower is in its lane, from the lane detector.
+
+    ``valid`` false means no estimate: ``status`` says why, and the pose fields
+    must not be used. Offsets follow the right-lane centre: positive lateral
+    offset is to the left of the centre, positive heading is turned left of the
+    lane direction.
+    """
+
+    valid: bool
+    status: str = "ok"  # ok | one_line | no_lines | off_road | wrong_way
+    lateral_offset_m: float = 0.0
+    heading_rad: float = 0.0
+    confidence: Unit = 0.0
+    stop_line_distance_m: Optional[NonNeg] = None  # None: no stop line seen
+    stop_line_length_px: NonNeg = 0.0  # the paper's cue: pixel length of the red line
+    yellow_segments: NonNegInt = 0
+    white_segments: NonNegInt = 0
+    red_segments: NonNegInt = 0
+    processing_ms: NonNeg = 0.0
+
+
+class Target(Stamped, kw_only=True):
+    """What one tracker saw of the leader in one frame; published found or not.
+
+    Angles: bearing is where the leader is, positive to the follower's left;
+    yaw is the leader's heading relative to the follower's, positive turned left.
+    """
+
+    tracker: str  # the tracker's name, as in its key
+    found: bool
+    distance_m: NonNeg = 0.0
+    bearing_rad: float = 0.0
+    yaw_rad: float = 0.0
+    distance_bin: Bin = -1
+    rotation_bin: Bin = -1
+    confidence: Unit = 0.0
+    box: Optional[Box] = None
+    corners: list[list[float]] = []  # marker corners (x, y) px, when the tracker has them
+    reprojection_error_px: NonNeg = 0.0
+    processing_ms: NonNeg = 0.0
+
+
+# --- control ----------------------------------------------------------------------
+
+# The one command convention, shared by planner and sim: a unicycle. The sim
+# turns (v, omega) into wheel commands with the Duckiebot's kinematics.
+MAX_SPEED_MPS = 1.2
+MAX_OMEGA_RADPS = 8.0
+
+
+class Command(Stamped, kw_only=True):
+    """Drive the follower: forward speed and yaw rate, answering frame ``seq``.
+
+    ``linear_mps`` forward speed in m/s (negative reverses), ``angular_radps``
+    yaw rate in rad/s, positive turns left (counter-clockwise seen from above).
+    """
+
+    linear_mps: Annotated[float, msgspec.Meta(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS)]
+    angular_radps: Annotated[float, msgspec.Meta(ge=-MAX_OMEGA_RADPS, le=MAX_OMEGA_RADPS)]
+    source: str = ""  # who sent it (planner, teleop, test)
+
+
+class PlannerState(Stamped, kw_only=True):
+    state: str
+    reason: str = ""
+    queue: list[str] = []  # pending intersection actions, oldest first: LEFT | RIGHT | STRAIGHT
+    tracker: str = ""  # tracker in use, "" when none is fresh
+    trackers_alive: list[str] = []
+    gap_m: Optional[NonNeg] = None
+    target_gap_m: NonNeg = 0.0
+    intersections_done: NonNegInt = 0
+
+
+# --- simulator ground truth (evaluation, datasets and tests only) -----------------
+
+
+class IntersectionEvent(msgspec.Struct, kw_only=True):
+    robot: Literal["leader", "follower"]
+    kind: Literal["enter", "leave"]
+    tile: list[int]  # [i, j] tile indices
+    turn: str = ""  # LEFT | RIGHT | STRAIGHT, known on leave (and on enter for the scripted leader)
+
+
+class GroundTruth(Stamped, kw_only=True):
+    follower: Pose2D
+    leader: Pose2D
+    leader_distance_m: NonNeg  # camera to leader's rear marker centre
+    leader_bearing_rad: float
+    leader_yaw_rad: float  # leader heading minus follower heading, wrapped to (-pi, pi]
+    leader_visible: bool
+    leader_box: Optional[Box] = None
+    marker_visible: bool = False
+    duckie_boxes: list[Box] = []
+    lane_offset_m: Optional[float] = None  # follower's signed distance to right-lane centre, + left
+    lane_heading_rad: Optional[float] = None
+    stop_line_distance_m: Optional[NonNeg] = None  # camera to the next stop line ahead
+    tile: list[int] = []
+    tile_kind: str = ""
+    follower_in_intersection: bool = False
+    leader_in_intersection: bool = False
+    collision: bool = False
+    off_road: bool = False
+    events: list[IntersectionEvent] = []
+
+
+class EpisodeEvent(Stamped, kw_only=True):
+    kind: Literal["reset", "done", "collision", "off_road", "timeout", "intersection"]
+    map_name: str = ""
+    seed: int = 0
+    route: str = ""
+    detail: str = ""
+
+
+class EpisodeRequest(Message, kw_only=True):
+    """Asked of the sim's control queryable."""
+
+    action: Literal["reset", "status"]
+    map_name: str = ""  # "" keeps the current map
+    seed: Optional[int] = None
+    route: Optional[str] = None
+    gap_m: Optional[Positive] = None
+
+
+class EpisodeStatus(Message, kw_only=True):
+    """The sim's answer: where the episode stands."""
+
+    ok: bool
+    error: str = ""
+    map_name: str = ""
+    seed: int = 0
+    route: str = ""
+    clock: str = ""
+    seq: NonNegInt = 0
+    stamp: NonNeg = 0.0
+    leader_intersections: NonNegInt = 0
+    follower_intersections: NonNegInt = 0
+    done: bool = False
+
+
+MESSAGE_TYPES: tuple[type[Message], ...] = (
+    Image,
+    CameraInfo,
+    LaneEstimate,
+    Target,
+    Command,
+    PlannerState,
+    GroundTruth,
+    EpisodeEvent,
+    EpisodeRequest,
+    EpisodeStatus,
+)
+
+_encoder = msgspec.msgpack.Encoder()
+_decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGE_TYPES}
+
+
+def stamp_now(msg: Stamped) -> Stamped:
+    msg.wall_time = time.time()
+    return msg
+
+
+def encode(msg: Message) -> bytes:
+    return _encoder.encode(msg)
+
+
+def _field_of(error_text: str) -> str:
+    # msgspec writes "... - at `$.field[0].sub`"; the path is the field.
+    if "- at `$" in error_text:
+        path = error_text.rsplit("- at `$", 1)[1].rstrip("`")
+        return path.lstrip(".") or "<root>"
+    return "<root>"
+
+
+def decode(payload: bytes | bytearray | memoryview, cls: type[Message], key: str = "") -> Message:
+    """Bytes to a validated message of type ``cls``, or ``SchemaError``."""
+    size = len(payload)
+    if size > MAX_PAYLOAD_BYTES:
+        raise SchemaError(key, "<payload>", f"{size} bytes exceeds the {MAX_PAYLOAD_BYTES}-byte limit")
+    try:
+        msg = _decoders[cls].decode(payload)
+    except msgspec.ValidationError as err:
+        text = str(err)
+        fault = text.split(" - at `$")[0]
+        field = _field_of(text)
+        if field == "<root>" and ":" in fault and fault.split(":", 1)[0].isidentifier():
+            # Our own __post_init__ faults read "field: what is wrong".
+            field, fault = (part.strip() for part in fault.split(":", 1))
+        raise SchemaError(key, field, fault) from None
+    except msgspec.DecodeError as err:
+        raise SchemaError(key, "<payload>", f"not msgpack: {err}") from None
+    if msg.v > SCHEMA_VERSION:
+        raise SchemaError(key, "v", f"schema version {msg.v} is newer than this code's {SCHEMA_VERSION}")
+    return msg
