@@ -284,6 +284,12 @@ class Node:
         self._subs.append(sub)
         return sub
 
+    def subscribe_raw(self, key_expr: str, on_sample: Callable[["zenoh.Sample"], None]):
+        """Undecoded samples, for tools that handle any key (tap, record)."""
+        zsub = self.session.declare_subscriber(key_expr, on_sample)
+        self._declared.append(zsub)
+        return zsub
+
     def events(self, timeout: float = 0.5) -> Iterator[Optional[Received]]:
         """Every message from every subscription in arrival order per queue;
         yields None after ``timeout`` s with nothing new, so a loop can run its

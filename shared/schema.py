@@ -354,6 +354,10 @@ def decode(payload: bytes | bytearray | memoryview, cls: type[Message], key: str
         text = str(err)
         fault = text.split(" - at `$")[0]
         field = _field_of(text)
+        if "missing required field `" in fault:
+            missing = fault.split("missing required field `", 1)[1].split("`", 1)[0]
+            field = missing if field == "<root>" else f"{field}.{missing}"
+            fault = "missing required field"
         if field == "<root>" and ":" in fault and fault.split(":", 1)[0].isidentifier():
             # Our own __post_init__ faults read "field: what is wrong".
             field, fault = (part.strip() for part in fault.split(":", 1))

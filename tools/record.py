@@ -1,0 +1,64 @@
+"""`duckiefollow record`: record what flows on key expressions to a file.
+
+    duckiefollow record -o runs/ep1.dfrec 'duckiefollow/**' --duration 30
+
+Payloads are stored as they came (malformed ones too), so a recording can be
+replayed into one process (process replay) or read offline with
+shared.recording.
+"""
+
+from __future__ import annotations
+
+import argparse
+import threading
+import time
+
+from tqdm import tqdm
+
+from shared import bus, keys
+from shared.recording import RecordingWriter
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="duckiefollow record", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("keyexpr", nargs="*", default=[f"{keys.ROOT}/**"], help="key expressions (default: everything)")
+    parser.add_argument("-o", "--output", required=True, help="recording file to write")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    parser.add_argument("--count", type=int, default=None, help="stop after this many messages")
+    bus.add_bus_args(parser)
+    args = parser.parse_args(argv)
+    log = bus.setup_logging("record")
+    lock = threading.Lock()
+    done = threading.Event()
+    with bus.Node("record", args) as node, RecordingWriter(args.output, {"keyexpr": args.keyexpr}) as writer:
+        bar = tqdm(desc=f"recording to {args.output}", unit="msg", disable=None)
+
+        closed = threading.Event()  # the writer closes before the node; later samples are dropped
+
+        def on_sample(sample) -> None:
+            with lock:
+                if closed.is_set():
+                    return
+                writer.write(str(sample.key_expr), sample.payload.to_bytes())
+                bar.update(1)
+                if args.count and writer.count >= args.count:
+                    done.set()
+                    node.stop()
+
+        for expr in args.keyexpr:
+            node.subscribe_raw(expr, on_sample)
+        deadline = None if args.duration is None else time.monotonic() + args.duration
+        while node.ok() and not done.is_set():
+            if deadline is not None and time.monotonic() >= deadline:
+                break
+            node.sleep(0.1)
+        with lock:
+            closed.set()
+            bar.close()
+            log.info("wrote %d messages to %s", writer.count, args.output)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
