@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
 
         def on_sample(sample) -> None:
             with lock:
-                if closed.is_set():
+                if closed.is_set() or (args.count and writer.count >= args.count):
                     return
                 writer.write(str(sample.key_expr), sample.payload.to_bytes())
                 bar.update(1)

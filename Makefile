@@ -1,0 +1,47 @@
+# Two commands set up a fresh machine and do the work:
+#   make demo   the follower trails the leader through intersections in the real sim
+#   make test   the test suite
+# Both create the environments the first time: .venv (main) and .venv-sim (the
+# simulator's own, pinned older numpy/pyglet/gym).
+
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV := .venv
+SIM_VENV := .venv-sim
+PIP_FLAGS := --disable-pip-version-check -q
+
+.PHONY: setup demo test system-packages clean
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/pip install $(PIP_FLAGS) --upgrade pip
+	$(VENV)/bin/pip install $(PIP_FLAGS) -e '.[dev]'
+	touch $@
+
+$(SIM_VENV)/.installed: requirements/sim.txt
+	$(PYTHON) -m venv $(SIM_VENV)
+	$(SIM_VENV)/bin/pip install $(PIP_FLAGS) --upgrade pip
+	$(SIM_VENV)/bin/pip install $(PIP_FLAGS) -r requirements/sim.txt
+	touch $@
+
+# EGL/Mesa render the sim headless; docker-compose (no engine needed) checks compose.yaml.
+system-packages:
+	@missing=""; \
+	for pkg in libegl1 libegl-mesa0 libgl1-mesa-dri libglu1-mesa docker-compose; do \
+	  dpkg -s $$pkg >/dev/null 2>&1 || missing="$$missing $$pkg"; \
+	done; \
+	if [ -n "$$missing" ]; then \
+	  echo "installing system packages:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $$missing; \
+	fi
+
+setup: system-packages $(VENV)/.installed $(SIM_VENV)/.installed
+
+demo: setup
+	$(VENV)/bin/duckiefollow up --until sim $(DEMO_ARGS)
+
+test: setup
+	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+clean:
+	rm -rf $(VENV) $(SIM_VENV)

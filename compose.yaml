@@ -1,0 +1,34 @@
+# Generated from tools/process_table.py by `duckiefollow compose --write`; do not edit by hand.
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    command: [--listen, 'tcp/0.0.0.0:7447', --no-multicast-scouting]
+    ports: ['7447:7447']
+  sim:
+    build: {context: ., dockerfile: docker/sim.Dockerfile}
+    image: duckiefollow-sim
+    command: [python, -m, services.sim]
+    environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
+    depends_on: [router]
+    restart: 'no'
+  lane:
+    build: {context: ., dockerfile: docker/main.Dockerfile}
+    image: duckiefollow-main
+    command: [python, -m, services.lane]
+    environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
+    depends_on: [router]
+    restart: 'no'
+  aruco:
+    build: {context: ., dockerfile: docker/main.Dockerfile}
+    image: duckiefollow-main
+    command: [python, -m, services.tracker, --mode, aruco]
+    environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
+    depends_on: [router]
+    restart: 'no'
+  planner:
+    build: {context: ., dockerfile: docker/main.Dockerfile}
+    image: duckiefollow-main
+    command: [python, -m, services.planner]
+    environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
+    depends_on: [router]
+    restart: 'no'

@@ -1,0 +1,78 @@
+"""`duckiefollow compose`: compose.yaml made from the process table.
+
+    duckiefollow compose --write    regenerate compose.yaml
+    duckiefollow compose --check    fail if compose.yaml differs from the table
+
+The router is the official Zenoh router image; every service container connects
+to it at tcp/router:7447 (multicast scouting does not cross Docker networks).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+import yaml
+
+from tools.process_table import PROCESSES, REPO, Process
+
+ZENOH_ROUTER_IMAGE = "eclipse/zenoh:1.10.2"
+COMPOSE_PATH = REPO / "compose.yaml"
+CONTAINER_ROUTER = "tcp/router:7447"
+HEADER = "# Generated from tools/process_table.py by `duckiefollow compose --write`; do not edit by hand.\n"
+
+
+def service_entry(proc: Process) -> dict:
+    return {
+        "build": {"context": ".", "dockerfile": f"docker/{proc.image}.Dockerfile"},
+        "image": f"duckiefollow-{proc.image}",
+        "command": ["python", "-m", proc.module, *proc.args],
+        "environment": {"DUCKIEFOLLOW_CONNECT": CONTAINER_ROUTER, "PYTHONUNBUFFERED": "1"},
+        "depends_on": ["router"],
+        "restart": "no",  # a dead service is reported, not silently restarted
+    }
+
+
+def compose_dict() -> dict:
+    services = {
+        "router": {
+            "image": ZENOH_ROUTER_IMAGE,
+            "command": ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"],
+            "ports": ["7447:7447"],
+        }
+    }
+    for proc in PROCESSES:
+        services[proc.name] = service_entry(proc)
+    return {"services": services}
+
+
+def render() -> str:
+    return HEADER + yaml.safe_dump(compose_dict(), sort_keys=False, default_flow_style=None, width=120)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="duckiefollow compose", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    action = parser.add_mutually_exclusive_group(required=True)
+    action.add_argument("--write", action="store_true", help="write compose.yaml")
+    action.add_argument("--check", action="store_true", help="exit 1 if compose.yaml is out of date")
+    action.add_argument("--print", action="store_true", help="print what compose.yaml should be")
+    args = parser.parse_args(argv)
+    text = render()
+    if args.print:
+        sys.stdout.write(text)
+    elif args.write:
+        COMPOSE_PATH.write_text(text)
+        print(f"wrote {COMPOSE_PATH}")
+    else:
+        current = COMPOSE_PATH.read_text() if COMPOSE_PATH.exists() else ""
+        if current != text:
+            print("compose.yaml is out of date with tools/process_table.py: run `duckiefollow compose --write`",
+                  file=sys.stderr)
+            return 1
+        print("compose.yaml matches the process table")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
