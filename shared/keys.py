@@ -55,7 +55,7 @@ TRACKER_TARGET = Topic(
 )
 PLANNER_CMD = Topic(
     "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, "every frame",
-    doc="Wheel command answering a frame seq.",
+    doc="Speed and yaw rate answering a frame seq.",
 )
 PLANNER_STATE = Topic(
     "planner.state", ROOT + "/{robot}/planner/state", schema.PlannerState, "on change and 1 Hz",

@@ -103,3 +103,10 @@ def test_every_topic_has_a_unique_key_and_a_message_type():
         assert keys.topic_for_key(topic.key(robot="bot2", tracker="dolo")) is topic
     assert keys.tracker_name_of(keys.TRACKER_TARGET.key(tracker="dolo")) == "dolo"
     assert keys.topic_for_key("duckiefollow/follower/nothing") is None
+
+
+def test_readme_key_table_is_the_registry():
+    from tools import keys_doc
+
+    text = keys_doc.README.read_text()
+    assert keys_doc.readme_with_table(text) == text, "run `duckiefollow keys --readme`"
