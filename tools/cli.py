@@ -10,6 +10,7 @@ COMMANDS = {
     "up": ("tools.up", "start the router and the pipeline's services"),
     "tap": ("tools.tap", "print the messages on a key expression, or their rates"),
     "record": ("tools.record", "record messages from the bus to a file"),
+    "dataset": ("tools.dataset", "record sim episodes (camera + ground truth) to files"),
     "compose": ("tools.compose", "generate or check compose.yaml from the process table"),
     "keys": ("tools.keys_doc", "print the key registry as a table"),
 }

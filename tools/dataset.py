@@ -1,0 +1,145 @@
+"""`duckiefollow dataset`: record sim episodes (camera, camera info, ground truth) to files.
+
+    duckiefollow dataset -o runs/data --maps ETH_small_intersect,udem1 --seeds 0,1 --frames 300 \\
+        -- --autopilot --autopilot-noise 0.5
+
+Each (map, seed) gets its own router on a free port, its own sim process (with
+the follower on autopilot, so no planner is needed) and one recording file
+`<map>_s<seed>.dfrec`. Arguments after `--` go to the sim. Frames lost on the
+way (a gap in seq) are counted and reported, not hidden.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from tqdm import tqdm
+
+from shared import bus, keys, schema
+from shared.recording import RecordingWriter
+from tools import process_table
+from tools.process_table import REPO
+
+SIM_START_TIMEOUT_S = 60.0
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _wait_port(port: int, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as sock:
+            if sock.connect_ex(("127.0.0.1", port)) == 0:
+                return True
+        time.sleep(0.05)
+    return False
+
+
+def record_episode(out: Path, map_name: str, seed: int, frames: int, sim_args: list[str],
+                   robot: str = keys.DEFAULT_ROBOT, progress: bool = True) -> dict:
+    """Run one sim episode to completion and record it; returns counts."""
+    port = _free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    env = dict(os.environ, DUCKIEFOLLOW_CONNECT=endpoint, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    log_path = out.with_suffix(".sim.log")
+    router = subprocess.Popen([sys.executable, "-m", "tools.router", "--listen", endpoint], cwd=REPO, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    sim = None
+    try:
+        if not _wait_port(port, 10):
+            raise RuntimeError(f"router did not start on {endpoint}")
+        args = bus.add_bus_args(argparse.ArgumentParser()).parse_args(["--connect", endpoint, "--robot", robot])
+        image_key, info_key = keys.CAMERA_IMAGE.key(robot), keys.CAMERA_INFO.key(robot)
+        wanted = (image_key, info_key, keys.SIM_TRUTH.key(), keys.SIM_EPISODE.key())
+        lock = threading.Lock()
+        images = 0
+        seqs: list[int] = []
+        with bus.Node("dataset", args, handle_signals=False) as node, \
+                RecordingWriter(out, {"map": map_name, "seed": seed, "sim_args": sim_args}) as writer:
+            bar = tqdm(total=frames, desc=f"{map_name} seed {seed}", unit="frame", disable=not progress)
+
+            def on_sample(sample) -> None:
+                nonlocal images
+                key = str(sample.key_expr)
+                if key not in wanted:
+                    return
+                payload = sample.payload.to_bytes()
+                with lock:
+                    writer.write(key, payload)
+                    if key == image_key:
+                        images += 1
+                        bar.update(1)
+                        try:
+                            seqs.append(schema.decode(payload, schema.Image, key).seq)
+                        except schema.SchemaError:
+                            pass  # kept in the file as it came; readers report it
+
+            node.subscribe_raw(f"{keys.ROOT}/**", on_sample)
+            time.sleep(0.3)
+            sim_cmd = [process_table.interpreter("sim"), "-m", "services.sim", "--map", map_name,
+                       "--seed", str(seed), "--max-frames", str(frames), *sim_args]
+            with open(log_path, "w") as log:
+                sim = subprocess.Popen(sim_cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
+                                       start_new_session=True)
+                code = sim.wait(timeout=SIM_START_TIMEOUT_S + frames * 2.0)
+            time.sleep(0.5)  # the last frames in flight
+            with lock:
+                bar.close()
+                written = writer.count
+        if code != 0:
+            raise RuntimeError(f"sim exited with {code} on {map_name} seed {seed}; see {log_path}:\n"
+                               + log_path.read_text()[-2000:])
+        lost = (max(seqs) - min(seqs) + 1 - len(set(seqs))) if seqs else 0
+        return {"file": str(out), "messages": written, "images": images, "lost": lost}
+    finally:
+        for proc in (sim, router):
+            if proc is not None and proc.poll() is None:
+                proc.terminate()
+                try:
+                    proc.wait(5)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    sim_args: list[str] = []
+    if "--" in argv:
+        cut = argv.index("--")
+        argv, sim_args = argv[:cut], argv[cut + 1:]
+    parser = argparse.ArgumentParser(prog="duckiefollow dataset", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-o", "--output", required=True, help="folder for the recordings")
+    parser.add_argument("--maps", default="ETH_small_intersect", help="comma-separated map names")
+    parser.add_argument("--seeds", default="0", help="comma-separated seeds")
+    parser.add_argument("--frames", type=int, default=300, help="frames per episode")
+    args = parser.parse_args(argv)
+    out_dir = Path(args.output)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    failures = 0
+    for map_name in [m for m in args.maps.split(",") if m]:
+        for seed in [int(s) for s in args.seeds.split(",") if s]:
+            path = out_dir / f"{map_name}_s{seed}.dfrec"
+            try:
+                result = record_episode(path, map_name, seed, args.frames, sim_args)
+                lost = f", {result['lost']} LOST in transit" if result["lost"] else ""
+                print(f"{path}: {result['images']} frames, {result['messages']} messages{lost}")
+            except (RuntimeError, subprocess.TimeoutExpired, FileNotFoundError) as err:
+                failures += 1
+                print(f"FAILED {map_name} seed {seed}: {err}", file=sys.stderr)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
