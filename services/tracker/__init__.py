@@ -1,0 +1,1 @@
+"""Leader trackers: pure estimators (one per mode) behind one thin bus node."""

@@ -1,0 +1,5 @@
+import sys
+
+from services.tracker.node import main
+
+sys.exit(main())

@@ -1,0 +1,31 @@
+# Tracker service defaults. Override per run with --params FILE or --set a.b=value;
+# --marker-id and --marker-size are shorthands for aruco.marker_id / marker_size_m.
+
+# OpenCV worker threads. One: the machine is shared, and one core already gives
+# several hundred frames/s at 640x480.
+threads: 1
+
+aruco:
+  marker_id: 0            # the leader's rear marker (the sim's default id)
+  marker_size_m: 0.05     # black square's side, without the white margin
+  dictionary: DICT_4X4_50
+  # Search a window around last frame's marker first: this much of the marker's
+  # size on every side, and at least this many pixels across.
+  roi_margin: 1.5
+  roi_min_px: 48
+  # Seconds of sim time a previous yaw stays good for choosing between the two
+  # IPPE solutions.
+  continuity_s: 0.5
+  # Confidence heuristic: full size credit from this marker side, and a fit
+  # term exp(-(reprojection error / this)^2).
+  confidence_side_px: 30.0
+  confidence_error_px: 1.0
+  disambiguation:
+    ratio: 2.0       # the second solution is out when its error is this many times the best's
+    margin_px: 0.05  # ... and at least this many pixels worse
+  # OpenCV DetectorParameters fields, by their OpenCV names; sub-pixel corner
+  # refinement is always on.
+  detector:
+    cornerRefinementWinSize: 5
+    cornerRefinementMaxIterations: 30
+    cornerRefinementMinAccuracy: 0.01

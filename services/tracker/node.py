@@ -1,0 +1,135 @@
+"""The tracker service: camera in, one Target per frame out, whatever the mode.
+
+    python -m services.tracker --mode aruco --name aruco --marker-id 0 --marker-size 0.05
+
+The loop is thin on purpose: ``FrameTracker`` turns messages into Targets with
+no bus (tests drive it directly), ``run`` moves messages between it and Zenoh.
+The node is named ``tracker/<name>``, so its liveliness token is
+``duckiefollow/alive/<robot>/tracker/<name>``, which the planner watches to tell
+"nothing seen" (found=false) from "tracker gone" (token dropped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import cv2
+
+from services.tracker.estimator import MODES, CameraModel, Estimator
+from services.tracker.frames import FrameError, to_bgr
+from shared import keys, params as params_mod, schema
+from shared.bus import Node, add_bus_args, setup_logging
+
+DEFAULTS = Path(__file__).with_name("defaults.yaml")
+
+
+class FrameTracker:
+    """Messages to Targets for one tracker: keeps the camera model and the mode."""
+
+    def __init__(self, name: str, estimator: Estimator, log: Optional[logging.Logger] = None):
+        self.name, self.estimator = name, estimator
+        self.camera: Optional[CameraModel] = None
+        self.log = log or logging.getLogger(f"duckiefollow.tracker.{name}")
+        self._last_seq: Optional[int] = None
+        self._warned: set[str] = set()
+
+    def on_camera_info(self, info: schema.CameraInfo) -> None:
+        self.camera = CameraModel.from_info(info)
+
+    def on_image(self, image: schema.Image) -> schema.Target:
+        """The Target for this frame; found=false when nothing usable is seen."""
+        start = time.perf_counter()
+        if self._last_seq is not None and image.seq < self._last_seq:
+            self.estimator.reset()  # the sim restarted: old history would mislead
+        self._last_seq = image.seq
+        if self.camera is None:
+            self._warn_once("no_info", "no CameraInfo yet: publishing found=false until it comes")
+            return self._nothing(image, start)
+        try:
+            bgr = to_bgr(image)
+        except FrameError as err:
+            self._warn_once("bad_frame", f"{err} (further bad frames are not logged)")
+            return self._nothing(image, start)
+        estimate = self.estimator.estimate(bgr, self.camera, image.stamp)
+        return estimate.to_target(self.name, image.seq, image.stamp, self._ms_since(start))
+
+    def _nothing(self, image: schema.Image, start: float) -> schema.Target:
+        return schema.Target(tracker=self.name, found=False, seq=image.seq, stamp=image.stamp,
+                             processing_ms=self._ms_since(start))
+
+    @staticmethod
+    def _ms_since(start: float) -> float:
+        return (time.perf_counter() - start) * 1000.0
+
+    def _warn_once(self, kind: str, text: str) -> None:
+        if kind not in self._warned:
+            self._warned.add(kind)
+            self.log.warning(text)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    # The process table starts us as ``--mode aruco``, but the bus helper's own
+    # ``--mode`` is Zenoh's client/peer/router. Ours wins the flag; Zenoh's mode
+    # moves to --zenoh-mode (and still reads DUCKIEFOLLOW_MODE).
+    parser = argparse.ArgumentParser(prog="python -m services.tracker", description=__doc__.split("\n")[0],
+                                     conflict_handler="resolve")
+    add_bus_args(parser)
+    parser.add_argument("--mode", dest="tracker_mode", choices=sorted(MODES), default="aruco",
+                        help="which estimator")
+    parser.add_argument("--zenoh-mode", dest="mode", choices=("client", "peer", "router"),
+                        default=os.environ.get("DUCKIEFOLLOW_MODE", "client"),
+                        help="Zenoh mode (env DUCKIEFOLLOW_MODE; default client)")
+    parser.add_argument("--name", default=None,
+                        help="tracker name in keys and liveliness (default: the mode); two trackers need two names")
+    parser.add_argument("--marker-id", type=int, default=None, help="ArUco id to follow (aruco.marker_id)")
+    parser.add_argument("--marker-size", type=float, default=None, help="marker side in metres (aruco.marker_size_m)")
+    parser.add_argument("-v", "--verbose", action="store_true")
+    params_mod.add_param_args(parser)
+    return parser
+
+
+def make_estimator(mode: str, params: dict, marker_id: Optional[int] = None,
+                   marker_size: Optional[float] = None) -> Estimator:
+    mode_params = dict(params.get(mode, {}))
+    if mode == "aruco":
+        if marker_id is not None:
+            mode_params["marker_id"] = marker_id
+        if marker_size is not None:
+            mode_params["marker_size_m"] = marker_size
+    return MODES[mode](mode_params)
+
+
+def run(args: argparse.Namespace) -> int:
+    mode = args.tracker_mode
+    name = args.name or mode
+    log = setup_logging(f"tracker/{name}", args.verbose)
+    params = params_mod.load_params(DEFAULTS, args.params, args.set)
+    cv2.setNumThreads(int(params.get("threads", 1)))
+    tracker = FrameTracker(name, make_estimator(mode, params, args.marker_id, args.marker_size), log)
+    with Node(f"tracker/{name}", args) as node:
+        infos = node.subscribe(keys.CAMERA_INFO)
+        images = node.subscribe(keys.CAMERA_IMAGE)
+        targets = node.publisher(keys.TRACKER_TARGET, tracker=name)
+        log.info("mode %s publishing on %s", mode, targets.key)
+        for event in node.events(timeout=0.5):
+            if event is None:
+                continue
+            if event.topic is keys.CAMERA_INFO:
+                tracker.on_camera_info(event.msg)
+            elif event.topic is keys.CAMERA_IMAGE:
+                # CameraInfo is subscribed first, so a frame never jumps ahead of
+                # the info that was already waiting.
+                while infos.pending():
+                    tracker.on_camera_info(infos.take().msg)
+                targets.put(tracker.on_image(event.msg))
+        log.info("stopped after %d targets", targets.sent)
+    return 0
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    return run(build_parser().parse_args(argv))

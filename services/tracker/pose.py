@@ -1,0 +1,144 @@
+"""Pose of a square marker from its four image corners: both IPPE solutions, the
+choice between them, and the conversion to the follower's frame.
+
+Frames. OpenCV's camera frame has x right, y down, z forward along the optical
+axis. The Duckiebot's camera is pitched down, so we first rotate into a "level"
+camera frame (x right, y down along gravity, z forward on the ground plane);
+bearing and yaw are angles in that ground plane, positive to the LEFT
+(counter-clockwise seen from above), which is our convention everywhere.
+
+Marker frame (what SOLVEPNP_IPPE_SQUARE expects): corners in ArUco order
+top-left, top-right, bottom-right, bottom-left at (-s/2, s/2), (s/2, s/2),
+(s/2, -s/2), (-s/2, -s/2); x right, y up, z out of the printed face. The marker
+sits on the leader's REAR face, so its z axis points backwards out of the
+leader: the leader's heading is -z. A leader driving straight ahead of us, seen
+from behind, has relative yaw 0.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import cv2
+import numpy as np
+
+
+def marker_object_points(size_m: float) -> np.ndarray:
+    """The marker's corners in its own frame, in the order IPPE_SQUARE requires."""
+    h = size_m / 2.0
+    return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]], dtype=np.float64)
+
+
+def level_from_camera(pitch_rad: float) -> np.ndarray:
+    """Rotation taking camera-frame vectors to the level frame; pitch > 0 looks down.
+
+    The optical axis (0, 0, 1) maps to (0, sin p, cos p): forward and down.
+    """
+    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
+
+
+@dataclass
+class Candidate:
+    """One pose hypothesis for the marker, already in our terms."""
+
+    R: np.ndarray  # marker-to-camera rotation, 3x3
+    t: np.ndarray  # marker centre in the camera frame, metres, (3,)
+    reprojection_error_px: float  # RMS over the 4 corners
+    distance_m: float  # camera to marker centre, straight line
+    bearing_rad: float  # direction of the marker centre, + left
+    yaw_rad: float  # leader heading relative to the follower, + turned left
+
+
+def to_follower_frame(R: np.ndarray, t: np.ndarray, pitch_rad: float) -> tuple[float, float, float]:
+    """(distance, bearing, yaw) of a marker pose given in the camera frame."""
+    level = level_from_camera(pitch_rad)
+    t_level = level @ np.asarray(t, dtype=np.float64).reshape(3)
+    # Left is -x in the level frame, forward is +z.
+    bearing = math.atan2(-t_level[0], t_level[2])
+    # The whole rotation matrix, not one Rodrigues component: the leader's heading
+    # is the marker's -z axis; project it onto the ground plane.
+    heading = level @ -np.asarray(R, dtype=np.float64)[:, 2]
+    yaw = math.atan2(-heading[0], heading[2])
+    return float(np.linalg.norm(t_level)), bearing, yaw
+
+
+# IPPE degenerates on an exactly fronto-parallel square (NaN, or a rotation that
+# reprojects tens of pixels off); a real fit is within a pixel or two.
+MAX_PLAUSIBLE_ERROR_PX = 4.0
+
+
+def _candidates(object_points, image_points, K, D, flags, pitch_rad) -> list[Candidate]:
+    n, rvecs, tvecs, errors = cv2.solvePnPGeneric(object_points, image_points, K, D, flags=flags)
+    errors = np.asarray(errors, dtype=np.float64).reshape(-1) if errors is not None else np.zeros(int(n))
+    out = []
+    for i in range(int(n)):
+        rvec, t = np.asarray(rvecs[i]).reshape(3), np.asarray(tvecs[i]).reshape(3)
+        error = float(errors[i])
+        if not (np.all(np.isfinite(rvec)) and np.all(np.isfinite(t)) and math.isfinite(error)):
+            continue
+        if t[2] <= 0 or error > MAX_PLAUSIBLE_ERROR_PX:  # behind the camera, or a degenerate fit
+            continue
+        R, _ = cv2.Rodrigues(rvec)
+        distance, bearing, yaw = to_follower_frame(R, t, pitch_rad)
+        out.append(Candidate(R, t, error, distance, bearing, yaw))
+    return out
+
+
+def solve_candidates(corners_px: np.ndarray, size_m: float, K: np.ndarray, D: Optional[np.ndarray],
+                     pitch_rad: float) -> list[Candidate]:
+    """Every plausible IPPE solution (normally two), best reprojection first.
+
+    Falls back to SQPNP's single global optimum when IPPE degenerates.
+    """
+    object_points = marker_object_points(size_m)
+    image_points = np.asarray(corners_px, dtype=np.float64).reshape(4, 1, 2)
+    candidates = _candidates(object_points, image_points, K, D, cv2.SOLVEPNP_IPPE_SQUARE, pitch_rad)
+    if not candidates:
+        candidates = _candidates(object_points, image_points, K, D, cv2.SOLVEPNP_SQPNP, pitch_rad)
+    candidates.sort(key=lambda c: c.reprojection_error_px)
+    return candidates
+
+
+def _angle_diff(a: float, b: float) -> float:
+    return abs(math.atan2(math.sin(a - b), math.cos(a - b)))
+
+
+@dataclass(frozen=True)
+class Disambiguation:
+    """When the second IPPE solution counts as a real alternative to the first."""
+
+    # The second solution is rejected outright when its reprojection error is
+    # both this many times and this many pixels worse: a clear geometric verdict.
+    ratio: float = 2.0
+    margin_px: float = 0.05
+
+
+def choose(candidates: Sequence[Candidate], previous_yaw: Optional[float],
+           rule: Disambiguation = Disambiguation()) -> tuple[Candidate, bool]:
+    """The candidate to believe, and whether the choice was ambiguous.
+
+    A marker seen nearly square-on (or small) has two solutions with almost the
+    same reprojection error whose yaws mirror each other about the line of
+    sight; the error alone is then a coin toss decided by pixel noise. In that
+    case prefer the one continuing the previous estimate, and with no previous
+    estimate the one with the smaller |yaw| relative to the follower, because a
+    follower is behind its leader, mostly heading the same way.
+    """
+    if not candidates:
+        raise ValueError("no pose candidates to choose from")
+    best = candidates[0]
+    if len(candidates) == 1:
+        return best, False
+    second = candidates[1]
+    clear = (second.reprojection_error_px > rule.ratio * best.reprojection_error_px
+             and second.reprojection_error_px - best.reprojection_error_px > rule.margin_px)
+    if clear:
+        return best, False
+    if previous_yaw is not None:
+        pick = min(candidates[:2], key=lambda c: _angle_diff(c.yaw_rad, previous_yaw))
+    else:
+        pick = min(candidates[:2], key=lambda c: abs(c.yaw_rad))
+    return pick, True
