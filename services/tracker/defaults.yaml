@@ -20,9 +20,12 @@ aruco:
   # term exp(-(reprojection error / this)^2).
   confidence_side_px: 30.0
   confidence_error_px: 1.0
+  # The second IPPE solution is out when its squared residual exceeds the
+  # best's by clear_chi2 * corner_noise_px^2 (see pose.Disambiguation);
+  # otherwise continuity with the last yaw decides.
   disambiguation:
-    ratio: 2.0       # the second solution is out when its error is this many times the best's
-    margin_px: 0.05  # ... and at least this many pixels worse
+    corner_noise_px: 0.3
+    clear_chi2: 9.0
   # OpenCV DetectorParameters fields, by their OpenCV names; sub-pixel corner
   # refinement is always on.
   detector:

@@ -108,12 +108,20 @@ def _angle_diff(a: float, b: float) -> float:
 
 @dataclass(frozen=True)
 class Disambiguation:
-    """When the second IPPE solution counts as a real alternative to the first."""
+    """When the second IPPE solution counts as a real alternative to the first.
 
-    # The second solution is rejected outright when its reprojection error is
-    # both this many times and this many pixels worse: a clear geometric verdict.
-    ratio: float = 2.0
-    margin_px: float = 0.05
+    A likelihood-ratio test: with corners jittered by ``corner_noise_px`` (one
+    sigma, per coordinate), the worse solution is rejected when its summed
+    squared residual over the 8 corner coordinates exceeds the best's by more
+    than ``clear_chi2`` sigma^2. Below that the gap is what noise alone makes.
+    """
+
+    corner_noise_px: float = 0.3
+    clear_chi2: float = 9.0
+
+    def is_clear(self, best_rms_px: float, second_rms_px: float) -> bool:
+        gap = 8.0 * (second_rms_px ** 2 - best_rms_px ** 2)  # RMS over 8 coordinates -> sum of squares
+        return gap > self.clear_chi2 * self.corner_noise_px ** 2
 
 
 def choose(candidates: Sequence[Candidate], previous_yaw: Optional[float],
@@ -133,9 +141,7 @@ def choose(candidates: Sequence[Candidate], previous_yaw: Optional[float],
     if len(candidates) == 1:
         return best, False
     second = candidates[1]
-    clear = (second.reprojection_error_px > rule.ratio * best.reprojection_error_px
-             and second.reprojection_error_px - best.reprojection_error_px > rule.margin_px)
-    if clear:
+    if rule.is_clear(best.reprojection_error_px, second.reprojection_error_px):
         return best, False
     if previous_yaw is not None:
         pick = min(candidates[:2], key=lambda c: _angle_diff(c.yaw_rad, previous_yaw))
