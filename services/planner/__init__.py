@@ -1,0 +1,1 @@
+"""Planner service: state machine, lane following, gap keeping and intersection manoeuvres."""

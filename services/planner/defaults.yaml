@@ -1,0 +1,80 @@
+# Planner defaults. Override per run: --params FILE or --set group.name=value.
+# Units: metres, seconds, radians, m/s, rad/s. Angles +left, as in shared/schema.py.
+
+trackers:
+  policy: prefer=aruco,dolo   # or "fuse"; --policy on the command line sets this
+  stale_s: 0.3                # a tracker silent this long (frame time) is not used
+  hold_s: 0.5                 # the filtered leader outlives its last measurement this long
+  fallback_s: 0.2             # prefer: the first tracker blind this long while a later one sees -> the later one
+  min_confidence: 0.05        # found targets below this are ignored
+  accel_sigma: 1.5            # filter process noise, distance (m/s^2)
+  yaw_accel_sigma: 6.0        # filter process noise, bearing and yaw (rad/s^2)
+  noise:                      # measurement noise per tracker name; unknown names get "default"
+    default: {distance_m: 0.03, bearing_rad: 0.03, yaw_rad: 0.15}
+    aruco: {distance_m: 0.02, bearing_rad: 0.02, yaw_rad: 0.10}
+    dolo: {distance_m: 0.05, bearing_rad: 0.03, yaw_rad: 0.25}
+
+watchdog:
+  stale_s: 0.3                # no fresh lane (wall clock, in the node) or tracker (frame time) input -> STOPPED
+  lane_lost_s: 0.5            # lane estimates invalid this long -> STOPPED (lane_lost)
+  max_dt_s: 0.1               # a longer gap between frames is integrated as this (after a pause)
+
+speed:
+  cruise_mps: 0.20            # MOVING_IN_LANE: lane following without the leader in view
+  max_mps: 0.45               # cap on any forward command
+  approach_mps: 0.25          # cap while approaching a stop line
+  turn_mps: 0.20              # cap inside the intersection
+  accel_mps2: 1.0             # rate limits on the forward command (stops are immediate)
+  decel_mps2: 2.0
+
+gap:
+  target_m: 0.45              # camera to the leader's rear marker
+  band_m: 0.10                # "in band" is target +/- band
+  kp: 1.2                     # (m/s) per metre of gap error
+  rate_gain: 1.0              # weight of the closing rate (leader speed = own speed + gap rate)
+  too_close_m: 0.25           # below: STOPPED (leader_too_close)
+  resume_m: 0.32              # above: all clear again (hysteresis)
+
+leader:
+  unseen_s: 0.6               # FOLLOWING -> MOVING_IN_LANE after this long without the leader
+  lost_s: 3.0                 # MOVING_IN_LANE/FOLLOWING -> STOPPED (leader_lost) after this long
+
+lane:
+  kp: 12.0                    # (rad/s) per metre of look-ahead lateral error
+  ki: 6.0
+  kd: 0.1
+  lookahead_m: 0.15           # y = d + lookahead*sin(heading) is what is steered to zero
+  omega_max: 4.0
+  i_limit: 2.0                # integral's share of omega, rad/s (a 0.175 m curve at 0.2 m/s needs 1.1)
+  d_tau_s: 0.05               # low-pass on the derivative
+  min_speed_mps: 0.02         # below this no steering (and no integration)
+
+intersection:
+  camera_forward_m: 0.066     # lane service's stop-line distance is from the camera; the axle is this far behind
+  approach_m: 0.60            # stop line (axle to line) within this -> APPROACHING_INTERSECTION
+  min_sightings: 3            # frames a stop line must be seen before it counts (one false alarm is not a line)
+  trigger_m: 0.05             # axle this far before the line -> start the manoeuvre
+  entry_offset_m: 0.0         # from the stop line to the start of the Bézier (the tile edge)
+  tile_m: 0.585
+  lane_offset_m: 0.117        # right-lane centre to the yellow centre line (0.20 tile)
+  run_out_m: 0.15             # straight stretch after the curve for pure pursuit to aim at
+  finish_m: 0.02              # path done this close to its end
+  cooldown_m: 0.30            # stop lines are ignored this far after a manoeuvre (the far side's lines)
+  lookahead_m: {LEFT: 0.15, RIGHT: 0.10, STRAIGHT: 0.20}
+  default_action: STRAIGHT    # empty queue at the line and the leader not in view: this
+  max_path_time_s: 8.0        # a manoeuvre that takes longer than this ends (odometry has drifted)
+
+manoeuvre:
+  turn_deg: 40.0              # leader heading change past the line that means LEFT/RIGHT
+  straight_deg: 20.0          # ... within this and far enough past the line: STRAIGHT
+  lost_turn_deg: 20.0         # leader vanished mid-manoeuvre: looser threshold
+  straight_m: 0.25
+  window: 5                   # samples the median is taken over
+  min_samples: 3
+  history_s: 3.0
+  lost_s: 0.3
+  edge_bearing_deg: 20.0      # last bearing beyond this when it vanished: it went that way
+
+node:
+  sync_wait_s: 0.05           # wait this long (wall) for alive trackers to answer the lane's frame
+  state_hz: 1.0               # PlannerState is published on change and at this rate

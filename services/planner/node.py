@@ -1,0 +1,174 @@
+"""The planner on the bus: lane estimates and every tracker's targets in, Command and PlannerState out.
+
+One Command per lane frame, answering that frame's seq and stamp. Before
+answering frame N it waits (at most ``node.sync_wait_s``) until every live
+tracker has published its Target for frame N, so in lockstep the planner sees
+the same inputs every run. A wall-clock watchdog stops the robot when lane
+frames stop coming; everything else (stale or vanished trackers) is the core's
+business, in frame time. Nothing a message can contain may take the node down:
+a fault in the core is logged and answered with a stop.
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from pathlib import Path
+from typing import Optional
+
+from services.planner.core import Planner
+from shared import keys, schema
+from shared.bus import Node
+
+DEFAULTS = Path(__file__).with_name("defaults.yaml")
+
+
+class PlannerNode:
+    def __init__(self, node: Node, params: dict, policy: Optional[str]):
+        self.node, self.params, self.policy = node, params, policy
+        self.log = node.log
+        self.planner = Planner(params, policy)
+        self.lanes = node.subscribe(keys.LANE)
+        self.targets = node.subscribe(keys.TRACKER_TARGET, tracker="*")
+        self.cmd_pub = node.publisher(keys.PLANNER_CMD)
+        self.state_pub = node.publisher(keys.PLANNER_STATE)
+        self._alive_changes: queue.SimpleQueue = queue.SimpleQueue()
+        self.alive: set[str] = set()
+        # Liveliness callbacks run on Zenoh's thread: hand them to the loop, which owns the planner.
+        node.watch_alive(keys.tracker_alive_key(node.robot), lambda key, up: self._alive_changes.put((key, up)))
+        self.pending_lane: Optional[schema.LaneEstimate] = None
+        self.pending_since = 0.0
+        self.new_targets: list[tuple[str, schema.Target]] = []
+        self.last_seq_of: dict[str, int] = {}
+        self.last_heard: dict[str, float] = {}  # tracker -> wall clock of its last message
+        self.last_lane_wall = time.monotonic()
+        self.stale_tripped = False
+        self.last_state: Optional[tuple] = None
+        self.last_state_wall = 0.0
+        self.last_done = 0
+        self.last_answer: Optional[tuple[int, float]] = None
+        self.faults = 0
+
+    # --- the loop -------------------------------------------------------------
+
+    def run(self) -> None:
+        np = self.params["node"]
+        self.log.info("planner up: policy %s, target gap %.2f m", self.planner.trackers.policy,
+                      self.params["gap"]["target_m"])
+        for item in self.node.events(timeout=0.01):
+            self._drain_alive()
+            if item is not None:
+                if item.topic is keys.LANE:
+                    self._on_lane(item.msg)
+                elif item.topic is keys.TRACKER_TARGET:
+                    self._on_target(item.key, item.msg)
+            if self.pending_lane is not None and (self._synced() or time.monotonic() - self.pending_since > np["sync_wait_s"]):
+                self._answer()
+            self._watchdog()
+            self._publish_state_if_due()
+
+    def _drain_alive(self) -> None:
+        while True:
+            try:
+                key, up = self._alive_changes.get_nowait()
+            except queue.Empty:
+                return
+            name = keys.tracker_name_of(key)
+            if not name:
+                continue
+            if up:
+                self.alive.add(name)
+            else:
+                self.alive.discard(name)
+                self.last_heard.pop(name, None)
+            self.log.info("tracker %s %s", name, "is alive" if up else "vanished")
+            self.planner.set_tracker_alive(name, up)
+
+    def _on_lane(self, lane: schema.LaneEstimate) -> None:
+        self.last_lane_wall = time.monotonic()
+        if self.pending_lane is not None:
+            self._answer()  # one Command per frame: a newer frame never swallows an older one
+        self.pending_lane, self.pending_since = lane, time.monotonic()
+
+    def _on_target(self, key: str, target: schema.Target) -> None:
+        name = keys.tracker_name_of(key) or target.tracker or "?"
+        self.new_targets.append((name, target))
+        del self.new_targets[:-64]
+        self.last_seq_of[name] = max(self.last_seq_of.get(name, -1), target.seq)
+        self.last_heard[name] = time.monotonic()
+
+    def _synced(self) -> bool:
+        """Every tracker that is alive, or spoke within the last second, has answered this frame."""
+        seq = self.pending_lane.seq
+        now = time.monotonic()
+        expected = self.alive | {n for n, t in self.last_heard.items() if now - t < 1.0}
+        return all(self.last_seq_of.get(n, -1) >= seq for n in expected)
+
+    def _answer(self) -> None:
+        lane, self.pending_lane = self.pending_lane, None
+        if self.last_answer is not None and (lane.seq < self.last_answer[0] or lane.stamp < self.last_answer[1]):
+            self.log.info("frame seq went back (%d after %d): new episode, planner reset", lane.seq, self.last_answer[0])
+            self._reset()
+        targets, self.new_targets = self.new_targets, []
+        try:
+            cmd, state = self.planner.step(lane, targets)
+        except Exception:
+            self.faults += 1
+            self.log.exception("planner fault on frame %d; answering with a stop", lane.seq)
+            cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=0.0, angular_radps=0.0, source="planner")
+            state = None
+        self.last_answer = (lane.seq, lane.stamp)
+        self.stale_tripped = False
+        self.cmd_pub.put(cmd)
+        if state is not None:
+            self._maybe_publish_state(state)
+            self._log_progress(state)
+
+    def _reset(self) -> None:
+        old = self.planner
+        self.planner = Planner(self.params, self.policy)
+        for name in self.alive:
+            self.planner.set_tracker_alive(name, True)
+        self.last_done = 0
+        del old
+
+    def _watchdog(self) -> None:
+        if self.stale_tripped or self.last_answer is None:
+            return
+        if time.monotonic() - self.last_lane_wall > self.params["watchdog"]["stale_s"]:
+            self.stale_tripped = True
+            cmd, state = self.planner.inputs_stale()
+            self.log.warning("no lane estimate for %.1f s: stopping", self.params["watchdog"]["stale_s"])
+            self.cmd_pub.put(cmd)
+            self._maybe_publish_state(state, force=True)
+
+    # --- state out ----------------------------------------------------------------
+
+    def _maybe_publish_state(self, state: schema.PlannerState, force: bool = False) -> None:
+        signature = (state.state, state.reason, tuple(state.queue), state.tracker, tuple(state.trackers_alive),
+                     state.intersections_done)
+        if force or signature != self.last_state:
+            if signature[:2] != (self.last_state or (None, None))[:2]:
+                self.log.info("state %s%s (tracker %s, queue %s)", state.state,
+                              f" ({state.reason})" if state.reason else "", state.tracker or "-", state.queue)
+            self.last_state = signature
+            self.last_state_wall = time.monotonic()
+            self.state_pub.put(state)
+
+    def _publish_state_if_due(self) -> None:
+        period = 1.0 / max(self.params["node"]["state_hz"], 1e-3)
+        if time.monotonic() - self.last_state_wall >= period:
+            seq, stamp = self.last_answer or (0, 0.0)
+            self.last_state_wall = time.monotonic()
+            self.state_pub.put(self.planner.state_msg(seq, stamp))
+
+    def _log_progress(self, state: schema.PlannerState) -> None:
+        if state.intersections_done > self.last_done:
+            self.last_done = state.intersections_done
+            self.log.info("intersection %d done: %s", state.intersections_done, self.planner.turns_taken[-1])
+
+
+def main(args, params: dict) -> int:
+    with Node("planner", args) as node:
+        PlannerNode(node, params, args.policy).run()
+    return 0

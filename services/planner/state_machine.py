@@ -1,0 +1,184 @@
+"""The planner's state machine as data: states, events and the transitions between them.
+
+The table is the single source of truth: the planner core looks transitions up
+in it, the tests iterate over it, and the README's table is generated from it
+(`python -m services.planner.state_machine`). Events are conditions the core
+evaluates on every frame; they are offered to the machine in ``EVENT_PRIORITY``
+order and the first one with a transition from the current state fires, so
+safety events (stale inputs, a leader too close) always win.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Iterator, Optional
+
+# --- states ------------------------------------------------------------------
+
+MOVING_IN_LANE = "MOVING_IN_LANE"  # lane following at cruise speed, leader not (yet) in view
+FOLLOWING = "FOLLOWING"  # lane following, speed set to hold the gap to the leader
+STOPPED = "STOPPED"  # zero command; the reason says why
+APPROACHING_INTERSECTION = "APPROACHING_INTERSECTION"  # stop line ahead: slow down, count down to it
+TURNING_LEFT = "TURNING_LEFT"  # Bézier path through the intersection, pure pursuit on odometry
+TURNING_RIGHT = "TURNING_RIGHT"
+GOING_STRAIGHT = "GOING_STRAIGHT"
+
+STATES = (MOVING_IN_LANE, FOLLOWING, STOPPED, APPROACHING_INTERSECTION, TURNING_LEFT, TURNING_RIGHT, GOING_STRAIGHT)
+INITIAL = MOVING_IN_LANE  # the paper's start: a correct spawn in the lane
+IN_LANE = (MOVING_IN_LANE, FOLLOWING, APPROACHING_INTERSECTION)
+MANOEUVRES = (TURNING_LEFT, TURNING_RIGHT, GOING_STRAIGHT)
+MOVING = IN_LANE + MANOEUVRES
+
+# --- reasons for STOPPED -------------------------------------------------------
+
+INPUTS_STALE = "inputs_stale"  # no fresh lane estimate, or no fresh tracker, for the watchdog time
+LANE_LOST = "lane_lost"  # lane estimates keep coming but say "no estimate"
+LEADER_TOO_CLOSE = "leader_too_close"
+LEADER_LOST = "leader_lost"  # trackers are running but none has seen the leader for a while
+
+# --- events --------------------------------------------------------------------
+
+EV_INPUTS_STALE = "inputs_stale"
+EV_LANE_LOST = "lane_lost"
+EV_LEADER_TOO_CLOSE = "leader_too_close"
+EV_LEADER_LOST = "leader_lost"
+EV_AT_STOP_LINE_LEFT = "at_stop_line_left"  # the stop line is reached and the queue says LEFT
+EV_AT_STOP_LINE_RIGHT = "at_stop_line_right"
+EV_AT_STOP_LINE_STRAIGHT = "at_stop_line_straight"
+EV_MANOEUVRE_DONE = "manoeuvre_done"  # the end of the intersection path is reached
+EV_RESUME_LEFT = "resume_left"  # all clear again, with a turn interrupted halfway: finish it
+EV_RESUME_RIGHT = "resume_right"
+EV_RESUME_STRAIGHT = "resume_straight"
+EV_ALL_CLEAR = "all_clear"  # no reason to be stopped any more
+EV_STOP_LINE_NEAR = "stop_line_near"
+EV_LEADER_SEEN = "leader_seen"
+EV_LEADER_UNSEEN = "leader_unseen"  # not seen for a short grace time (not yet "lost")
+
+EVENT_PRIORITY = (
+    EV_INPUTS_STALE,
+    EV_LANE_LOST,
+    EV_LEADER_TOO_CLOSE,
+    EV_LEADER_LOST,
+    EV_AT_STOP_LINE_LEFT,
+    EV_AT_STOP_LINE_RIGHT,
+    EV_AT_STOP_LINE_STRAIGHT,
+    EV_MANOEUVRE_DONE,
+    EV_RESUME_LEFT,
+    EV_RESUME_RIGHT,
+    EV_RESUME_STRAIGHT,
+    EV_ALL_CLEAR,
+    EV_STOP_LINE_NEAR,
+    EV_LEADER_SEEN,
+    EV_LEADER_UNSEEN,
+)
+EVENTS = EVENT_PRIORITY
+
+# Which stop reasons each event sets; the reason of any other state is "".
+STOP_REASON = {
+    EV_INPUTS_STALE: INPUTS_STALE,
+    EV_LANE_LOST: LANE_LOST,
+    EV_LEADER_TOO_CLOSE: LEADER_TOO_CLOSE,
+    EV_LEADER_LOST: LEADER_LOST,
+}
+
+
+@dataclass(frozen=True)
+class Transition:
+    src: tuple[str, ...]
+    event: str
+    dst: str
+    why: str  # one line for the README
+
+
+TABLE: tuple[Transition, ...] = (
+    # Safety first: from anywhere that moves (and from STOPPED, to update the reason).
+    Transition(STATES, EV_INPUTS_STALE, STOPPED, "no fresh lane or tracker input for the watchdog time"),
+    Transition(IN_LANE + (STOPPED,), EV_LANE_LOST, STOPPED,
+               "lane estimates say 'no estimate' for too long (intersection paths do not need the lane)"),
+    Transition(STATES, EV_LEADER_TOO_CLOSE, STOPPED, "gap below the stop distance"),
+    Transition((MOVING_IN_LANE, FOLLOWING, STOPPED), EV_LEADER_LOST, STOPPED,
+               "leader not seen for too long; an approach or a turn in progress is finished first"),
+    # Intersections.
+    Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_LEFT, TURNING_LEFT, "stop line reached, queue says LEFT"),
+    Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_RIGHT, TURNING_RIGHT, "stop line reached, queue says RIGHT"),
+    Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_STRAIGHT, GOING_STRAIGHT,
+               "stop line reached, queue says STRAIGHT"),
+    Transition(MANOEUVRES, EV_MANOEUVRE_DONE, MOVING_IN_LANE, "end of the intersection path"),
+    Transition((STOPPED,), EV_RESUME_LEFT, TURNING_LEFT, "all clear, finish the interrupted left turn"),
+    Transition((STOPPED,), EV_RESUME_RIGHT, TURNING_RIGHT, "all clear, finish the interrupted right turn"),
+    Transition((STOPPED,), EV_RESUME_STRAIGHT, GOING_STRAIGHT, "all clear, finish the interrupted crossing"),
+    # Recovering and following.
+    Transition((STOPPED,), EV_ALL_CLEAR, MOVING_IN_LANE, "every stop reason has cleared"),
+    Transition((MOVING_IN_LANE, FOLLOWING), EV_STOP_LINE_NEAR, APPROACHING_INTERSECTION,
+               "a stop line within the approach distance"),
+    Transition((MOVING_IN_LANE,), EV_LEADER_SEEN, FOLLOWING, "a tracker sees the leader"),
+    Transition((FOLLOWING,), EV_LEADER_UNSEEN, MOVING_IN_LANE, "leader out of view for the grace time"),
+)
+
+
+def transitions() -> dict[tuple[str, str], Transition]:
+    """The table expanded to one entry per (state, event)."""
+    out: dict[tuple[str, str], Transition] = {}
+    for row in TABLE:
+        for src in row.src:
+            key = (src, row.event)
+            if key in out:
+                raise ValueError(f"two transitions for {key}")
+            out[key] = row
+    return out
+
+
+_EXPANDED = transitions()
+
+
+def next_state(state: str, event: str) -> Optional[str]:
+    """The state ``event`` leads to from ``state``, or None when it does not apply."""
+    row = _EXPANDED.get((state, event))
+    return row.dst if row else None
+
+
+def first_applicable(state: str, events: set[str]) -> Optional[str]:
+    """The highest-priority event among ``events`` that has a transition from ``state``."""
+    for event in EVENT_PRIORITY:
+        if event in events and (state, event) in _EXPANDED:
+            return event
+    return None
+
+
+class StateMachine:
+    """Current state and stop reason; ``offer`` fires at most one transition."""
+
+    def __init__(self, state: str = INITIAL):
+        if state not in STATES:
+            raise ValueError(f"unknown state {state!r}")
+        self.state = state
+        self.reason = ""
+
+    def offer(self, events: set[str]) -> Optional[str]:
+        """Fire the first applicable event; returns it (None when nothing applies).
+
+        A transition to the same state with the same reason is not a change and
+        returns None, so a caller looping until quiet terminates.
+        """
+        event = first_applicable(self.state, events)
+        if event is None:
+            return None
+        dst = _EXPANDED[(self.state, event)].dst
+        reason = STOP_REASON.get(event, "") if dst == STOPPED else ""
+        if dst == self.state and reason == self.reason:
+            return None
+        self.state, self.reason = dst, reason
+        return event
+
+
+def markdown_table() -> str:
+    rows = ["| from | event | to | why |", "|---|---|---|---|"]
+    for row in TABLE:
+        src = "any state" if set(row.src) == set(STATES) else ", ".join(row.src)
+        dst = f"{row.dst} ({STOP_REASON[row.event]})" if row.dst == STOPPED else row.dst
+        rows.append(f"| {src} | `{row.event}` | {dst} | {row.why} |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    print(markdown_table())
