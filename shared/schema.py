@@ -273,6 +273,12 @@ class GroundTruth(Stamped, kw_only=True):
     collision: bool = False
     off_road: bool = False
     events: list[IntersectionEvent] = []
+    # Added by the sim (issue 3): the marker's black-square corners (x, y) px in
+    # OpenCV order (top-left, top-right, bottom-right, bottom-left) when visible.
+    marker_corners: list[list[float]] = []
+    follower_speed_mps: float = 0.0
+    leader_speed_mps: float = 0.0
+    route_done: bool = False  # the leader has driven its whole route and stopped
 
 
 class EpisodeEvent(Stamped, kw_only=True):
