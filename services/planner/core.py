@@ -22,8 +22,8 @@ from services.planner.odometry import Pose
 from shared import schema
 
 ACTION_STATE = {LEFT: sm.TURNING_LEFT, RIGHT: sm.TURNING_RIGHT, STRAIGHT: sm.GOING_STRAIGHT}
-AT_LINE_EVENT = {LEFT: sm.EV_AT_STOP_LINE_LEFT, RIGHT: sm.EV_AT_STOP_LINE_RIGHT, STRAIGHT: sm.EV_AT_STOP_LINE_STRAIGHT}
-RESUME_EVENT = {LEFT: sm.EV_RESUME_LEFT, RIGHT: sm.EV_RESUME_RIGHT, STRAIGHT: sm.EV_RESUME_STRAIGHT}
+AT_LINE_EVENT = sm.AT_STOP_LINE
+RESUME_EVENT = sm.RESUME
 
 
 @dataclass
@@ -76,7 +76,7 @@ class Planner:
         self._too_close = False
         self._last_leader_seen: Optional[float] = None
         self._started_at: Optional[float] = None
-        self.events_fired: list[str] = []  # the last step's fired events, for logs and tests
+        self.fired: list[tuple[str, str, str]] = []  # the last step's (from, event, to), for logs and tests
 
     # --- inputs that arrive between frames ----------------------------------
 
@@ -89,10 +89,9 @@ class Planner:
     def inputs_stale(self) -> tuple[schema.Command, schema.PlannerState]:
         """The node's wall-clock watchdog tripped (no lane frames): stop now."""
         self._lane_stale = True
-        self.events_fired = []
+        before = self.fsm.state
         fired = self.fsm.offer({sm.EV_INPUTS_STALE})
-        if fired:
-            self.events_fired.append(fired)
+        self.fired = [(before, fired, self.fsm.state)] if fired else []
         self.speed.reset()
         self._last_cmd = (0.0, 0.0)
         seq = self._last_seq if hasattr(self, "_last_seq") else 0
@@ -126,13 +125,13 @@ class Planner:
         self.detector.update(now)
 
         events = self._events(lane, now)
-        self.events_fired = []
+        self.fired = []
         for _ in range(4):  # a step may chain (STOPPED -> MOVING_IN_LANE -> FOLLOWING); bounded
             before = self.fsm.state
             fired = self.fsm.offer(events)
             if fired is None:
                 break
-            self.events_fired.append(fired)
+            self.fired.append((before, fired, self.fsm.state))
             self._on_enter(before, fired, now, pose, lane)
             events = self._events(lane, now)
 

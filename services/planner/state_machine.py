@@ -73,6 +73,10 @@ EVENT_PRIORITY = (
 )
 EVENTS = EVENT_PRIORITY
 
+# The event for reaching the stop line with each action at the head of the queue.
+AT_STOP_LINE = {"LEFT": EV_AT_STOP_LINE_LEFT, "RIGHT": EV_AT_STOP_LINE_RIGHT, "STRAIGHT": EV_AT_STOP_LINE_STRAIGHT}
+RESUME = {"LEFT": EV_RESUME_LEFT, "RIGHT": EV_RESUME_RIGHT, "STRAIGHT": EV_RESUME_STRAIGHT}
+
 # Which stop reasons each event sets; the reason of any other state is "".
 STOP_REASON = {
     EV_INPUTS_STALE: INPUTS_STALE,
@@ -96,8 +100,9 @@ TABLE: tuple[Transition, ...] = (
     Transition(IN_LANE + (STOPPED,), EV_LANE_LOST, STOPPED,
                "lane estimates say 'no estimate' for too long (intersection paths do not need the lane)"),
     Transition(STATES, EV_LEADER_TOO_CLOSE, STOPPED, "gap below the stop distance"),
-    Transition((MOVING_IN_LANE, FOLLOWING, STOPPED), EV_LEADER_LOST, STOPPED,
-               "leader not seen for too long; an approach or a turn in progress is finished first"),
+    Transition((MOVING_IN_LANE, STOPPED), EV_LEADER_LOST, STOPPED,
+               "leader not seen for too long (FOLLOWING has dropped to MOVING_IN_LANE by then); "
+               "an approach or a turn in progress is finished first"),
     # Intersections.
     Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_LEFT, TURNING_LEFT, "stop line reached, queue says LEFT"),
     Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_RIGHT, TURNING_RIGHT, "stop line reached, queue says RIGHT"),

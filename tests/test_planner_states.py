@@ -1,0 +1,203 @@
+"""Every transition of the declarative state table, driven through the planner core by inputs."""
+
+from __future__ import annotations
+
+import itertools
+from pathlib import Path
+
+import pytest
+
+from services.planner import state_machine as sm
+from services.planner.core import Planner
+from services.planner.turns import LEFT, RIGHT, STRAIGHT
+from shared import schema
+from shared.params import load_params
+
+DT = 1.0 / 30.0
+DEFAULTS = Path(__file__).resolve().parent.parent / "services/planner/defaults.yaml"
+
+
+class Rig:
+    """Scripted inputs at 30 Hz: a lane, a stop line fixed on the ground, one tracker."""
+
+    def __init__(self):
+        self.params = load_params(DEFAULTS)
+        self.p = Planner(self.params, "prefer=aruco")
+        self.t = 0.0
+        self.seq = 0
+        self.lane_valid = True
+        self.tracker_on = True
+        self.leader_at: float | None = 0.45  # leader's odometry distance along the lane; None = not seen
+        self.leader_speed = 0.2
+        self.stop_at: float | None = None  # odometry distance of the stop line
+        self.history: list[tuple[str, str, str]] = []
+
+    def place_leader(self, gap: float, speed: float) -> None:
+        self.leader_at, self.leader_speed = self.p.odom.distance + gap, speed
+
+    def frame(self) -> None:
+        stop = None
+        if self.stop_at is not None:
+            ahead = self.stop_at - self.p.odom.distance - self.params["intersection"]["camera_forward_m"]
+            if 0.12 <= ahead <= 0.8:
+                stop = ahead
+        lane = schema.LaneEstimate(seq=self.seq, stamp=self.t, valid=self.lane_valid, confidence=0.9,
+                                   stop_line_distance_m=stop)
+        targets = []
+        if self.leader_at is not None:
+            self.leader_at += self.leader_speed * DT
+        if self.tracker_on:
+            found = self.leader_at is not None
+            gap = max(0.0, self.leader_at - self.p.odom.distance) if found else 0.0
+            targets.append(("aruco", schema.Target(seq=self.seq, stamp=self.t, tracker="aruco", found=found,
+                                                   distance_m=gap, confidence=0.9 if found else 0.0)))
+        self.cmd, self.state = self.p.step(lane, targets)
+        self.history += self.p.fired
+        self.t += DT
+        self.seq += 1
+
+    def run(self, seconds: float) -> None:
+        for _ in range(round(seconds / DT)):
+            self.frame()
+
+    def until(self, transition: tuple[str, str, str], seconds: float = 12.0) -> None:
+        start = len(self.history)
+        for _ in range(round(seconds / DT)):
+            self.frame()
+            if transition in self.history[start:]:
+                return
+        raise AssertionError(f"{transition} did not happen; fired: {self.history[start:]}")
+
+
+def drive_to(state: str, event: str) -> Rig:
+    rig = Rig()
+    rig.run(1.0)
+    assert rig.p.state == sm.FOLLOWING
+    if state == sm.FOLLOWING:
+        return rig
+    if state == sm.MOVING_IN_LANE:
+        rig.leader_at = None
+        rig.until((sm.FOLLOWING, sm.EV_LEADER_UNSEEN, sm.MOVING_IN_LANE))
+        return rig
+    if state == sm.APPROACHING_INTERSECTION:
+        rig.stop_at = rig.p.odom.distance + 0.5
+        rig.until((sm.FOLLOWING, sm.EV_STOP_LINE_NEAR, sm.APPROACHING_INTERSECTION))
+        return rig
+    if state in sm.MANOEUVRES:
+        action = {sm.TURNING_LEFT: LEFT, sm.TURNING_RIGHT: RIGHT, sm.GOING_STRAIGHT: STRAIGHT}[state]
+        rig.p.queue.push(action)  # as if the leader had been seen doing it
+        rig.stop_at = rig.p.odom.distance + 0.5
+        rig.until((sm.APPROACHING_INTERSECTION, sm.AT_STOP_LINE[action], state))
+        rig.run(0.2)
+        return rig
+    if state == sm.STOPPED:
+        if event in (sm.EV_RESUME_LEFT, sm.EV_RESUME_RIGHT, sm.EV_RESUME_STRAIGHT):
+            turning = {sm.EV_RESUME_LEFT: sm.TURNING_LEFT, sm.EV_RESUME_RIGHT: sm.TURNING_RIGHT,
+                       sm.EV_RESUME_STRAIGHT: sm.GOING_STRAIGHT}[event]
+            rig = drive_to(turning, "")
+            rig.place_leader(0.2, 0.0)
+            rig.until((turning, sm.EV_LEADER_TOO_CLOSE, sm.STOPPED))
+            return rig
+        if event == sm.EV_LEADER_TOO_CLOSE:
+            rig.tracker_on = False
+            rig.until((sm.FOLLOWING, sm.EV_INPUTS_STALE, sm.STOPPED))
+            return rig
+        rig.place_leader(0.2, 0.0)
+        rig.until((sm.FOLLOWING, sm.EV_LEADER_TOO_CLOSE, sm.STOPPED))
+        return rig
+    raise AssertionError(state)
+
+
+def cause(rig: Rig, event: str) -> None:
+    """Change the inputs so that ``event`` happens."""
+    if event == sm.EV_INPUTS_STALE:
+        rig.tracker_on = False
+    elif event == sm.EV_LANE_LOST:
+        rig.lane_valid = False
+    elif event == sm.EV_LEADER_TOO_CLOSE:
+        rig.tracker_on = True
+        rig.place_leader(0.2, 0.0)
+    elif event in (sm.EV_LEADER_LOST, sm.EV_LEADER_UNSEEN):
+        rig.leader_at = None
+    elif event in (sm.EV_ALL_CLEAR, sm.EV_RESUME_LEFT, sm.EV_RESUME_RIGHT, sm.EV_RESUME_STRAIGHT, sm.EV_LEADER_SEEN):
+        rig.tracker_on = True
+        rig.place_leader(0.45, 0.2)
+    elif event == sm.EV_STOP_LINE_NEAR:
+        rig.stop_at = rig.p.odom.distance + 0.5
+    elif event in sm.AT_STOP_LINE.values():
+        action = {v: k for k, v in sm.AT_STOP_LINE.items()}[event]
+        assert rig.p.queue.items() == [], "the approach must not have queued anything by itself"
+        rig.p.queue.push(action)
+    elif event == sm.EV_MANOEUVRE_DONE:
+        pass  # keep driving: the path ends by itself
+    else:
+        raise AssertionError(f"no recipe for {event}")
+
+
+ROWS = sorted(sm.transitions().items())
+
+
+@pytest.mark.parametrize("key", [k for k, _ in ROWS], ids=[f"{s}-{e}" for (s, e), _ in ROWS])
+def test_every_transition_happens_from_its_inputs(key):
+    src, event = key
+    dst = sm.transitions()[key].dst
+    rig = drive_to(src, event)
+    assert rig.p.state == src
+    cause(rig, event)
+    rig.until((src, event, dst))
+    if dst == sm.STOPPED:
+        assert rig.p.reason == sm.STOP_REASON[event] or rig.p.state != sm.STOPPED
+        assert rig.cmd.linear_mps == 0.0 or rig.p.state != sm.STOPPED
+
+
+def test_table_is_consistent():
+    names = {name for name in sm.STATES}
+    for row in sm.TABLE:
+        assert set(row.src) <= names and row.dst in names and row.event in sm.EVENTS
+    # every state can be left and every state but the initial one can be reached
+    assert {s for (s, _e) in sm.transitions()} == names
+    assert {row.dst for row in sm.TABLE} | {sm.INITIAL} == names
+    # every stop reason named in the brief exists
+    assert {sm.LEADER_TOO_CLOSE, sm.LEADER_LOST, sm.INPUTS_STALE} <= set(sm.STOP_REASON.values())
+
+
+@pytest.mark.parametrize("state,event", list(itertools.product(sm.STATES, sm.EVENTS)))
+def test_events_without_a_row_change_nothing(state, event):
+    machine = sm.StateMachine(state)
+    fired = machine.offer({event})
+    if (state, event) in sm.transitions():
+        assert machine.state == sm.transitions()[(state, event)].dst
+    else:
+        assert fired is None and machine.state == state
+
+
+def test_safety_events_outrank_the_rest():
+    machine = sm.StateMachine(sm.APPROACHING_INTERSECTION)
+    machine.offer({sm.EV_AT_STOP_LINE_LEFT, sm.EV_LEADER_TOO_CLOSE, sm.EV_INPUTS_STALE})
+    assert (machine.state, machine.reason) == (sm.STOPPED, sm.INPUTS_STALE)
+
+
+def test_stopped_commands_zero_and_stale_trackers_stop_within_the_watchdog_time():
+    rig = drive_to(sm.FOLLOWING, "")
+    assert rig.cmd.linear_mps > 0
+    rig.tracker_on = False
+    frames = 0
+    while rig.p.state != sm.STOPPED:
+        rig.frame()
+        frames += 1
+    assert frames * DT <= rig.params["watchdog"]["stale_s"] + 2 * DT
+    assert rig.p.reason == sm.INPUTS_STALE
+    assert (rig.cmd.linear_mps, rig.cmd.angular_radps) == (0.0, 0.0)
+
+
+def test_lane_watchdog_from_the_node_stops_and_lane_frames_resume():
+    rig = drive_to(sm.FOLLOWING, "")
+    cmd, state = rig.p.inputs_stale()
+    assert (cmd.linear_mps, state.state, state.reason) == (0.0, sm.STOPPED, sm.INPUTS_STALE)
+    rig.run(0.1)
+    assert rig.p.state == sm.FOLLOWING
+
+
+def test_readme_table_is_generated_from_the_table():
+    readme = (Path(__file__).resolve().parent.parent / "services/planner/README.md").read_text()
+    assert sm.markdown_table() in readme, "regenerate: python -m services.planner.state_machine"
