@@ -1,0 +1,64 @@
+# Lane detector parameters. Override per run: --params FILE or --set group.key=value.
+# HSV is OpenCV's: hue 0..180, saturation and value 0..255.
+
+image:
+  process_width: 320      # frames are resized to this width first (aspect kept): 640x480 costs 4x more
+  max_distance_m: 0.9     # rows above where the ground is this far ahead are cropped off
+
+colors:
+  yellow: {lower: [18, 70, 110], upper: [36, 255, 255]}
+  white: {lower: [0, 0, 150], upper: [180, 60, 255]}
+  # Red wraps around hue 0, so it is two ranges.
+  red: {lower: [0, 110, 100], upper: [8, 255, 255], lower2: [168, 110, 100], upper2: [180, 255, 255]}
+  # Road surface: dark, unsaturated. Too little of it near the robot means off the road.
+  road: {lower: [0, 0, 15], upper: [180, 70, 120]}
+
+morphology:
+  kernel_px: 3            # square structuring element
+  erode_iterations: 1     # removes speckle and anti-aliasing fringes
+  dilate_iterations: 1    # restores the strips' width after erosion
+
+yellow:
+  min_area_px: 6          # smaller blobs are noise (at process_width)
+  max_area_px: 2500       # bigger blobs are duckies or merged clutter, not dashes
+  max_join_m: 0.33        # a segment between consecutive dash centres longer than this is dropped
+  max_extent_m: 0.16      # a blob reaching farther than this along the ground stands up: a duckie
+
+white:
+  hough: {rho: 1, theta_deg: 1, threshold: 8, min_line_length: 6, max_line_gap: 3}
+  side_probe_px: 2        # how far either side of an edge the mask is read to tell inner from outer
+  max_angle_deg: 70       # ground direction beyond this from straight ahead cannot bound our lane
+
+red:
+  hough: {rho: 1, theta_deg: 1, threshold: 10, min_line_length: 10, max_line_gap: 4}
+  max_angle_deg: 25       # near-horizontal in the image
+  max_distance_m: 0.8     # a stop line farther than this is not reported
+  min_lane_overlap_m: 0.05  # the line must cross this much of our own lane (not the opposite one)
+  merge_m: 0.03           # red edges this close to the closest one are the same stop line
+
+lane:
+  # Where the markings lie relative to the right-lane centre (+ left), measured on
+  # the sim's road textures (tile 0.585 m, lane centre 0.2 tile off the tile centre).
+  yellow_m: 0.117
+  white_inner_m: -0.132
+  white_outer_m: -0.174
+  width_m: 0.249          # yellow centre to white inner edge
+
+fit:
+  max_point_distance_m: 0.5  # farther points are too coarse, and the road may bend there
+  vote_e_m: 0.01          # histogram bin of the segment vote that starts the fit
+  vote_phi_deg: 2.0
+  yellow_weight: 1.5      # a dash centre stands for a whole dash; a white point for a third of an edge
+  near_scale_m: 0.4       # weight 1 / (1 + (x / near_scale)^2): near points are sharper
+  huber_m: 0.015          # residuals beyond this count linearly, not squared
+  gate_m: 0.05            # points this far off the final fit are outliers (other lane's lines, cross streets)
+  gates_m: [0.05, 0.05]   # successive inlier gates while refining each start
+  # Curvatures (1/m) to start from; the fit keeps the start that explains most points.
+  # Adding the sim's arcs (2.44, -5.68) made straights worse and curves no better: the
+  # outer white line of a sim curve is chamfered straight pieces, not an arc (docs/lane.md).
+  curvature_starts: [0.0]
+  curvature_prior: 0.05   # pull towards a straight road, in metres of residual per 1/m of curvature
+  max_curvature: 6.0      # 1/m; the sim's tightest lane bends at r = 0.175 m
+  min_points: 3           # fewer inlier points than this: no estimate
+  min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
+  wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way

@@ -1,0 +1,162 @@
+"""Lane pose from ground points: a robust fit of the lane's centre curve.
+
+Each ground point (robot frame) lies on a marking whose lateral offset from
+the right-lane centre is known (yellow +, white edges -). The lane centre is
+modelled, in a lane frame at the robot's foot point, as a circle of curvature
+k tangent to the x axis; the robot sits at (0, e) turned by phi. A point p on
+the marking at offset o satisfies  p_y - k|p|^2/2 = o - k o^2/2  (exact for
+concentric arcs, and the straight line p_y = o when k = 0). We solve for
+(e, phi, k) by Gauss-Newton with Huber weights, then gate outliers (the other
+lane's lines, cross streets) and solve again. A fit over points is steadier
+than the histogram vote Duckietown's lane filter uses, and curvature keeps
+curves from biasing the heading.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+YELLOW, WHITE = 0, 1
+
+
+@dataclass
+class LanePose:
+    valid: bool
+    status: str  # ok | one_line | no_lines | off_road | wrong_way
+    lateral_m: float = 0.0  # + left of the right-lane centre
+    heading_rad: float = 0.0  # + turned left of the lane direction
+    curvature: float = 0.0  # 1/m, + bends left
+    confidence: float = 0.0
+    rms_m: float = 0.0
+    inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
+    yellow_points: int = 0
+    white_points: int = 0
+
+
+def _to_lane(q: np.ndarray, x: np.ndarray) -> np.ndarray:
+    e, phi = x[0], x[1]
+    c, s = math.cos(phi), math.sin(phi)
+    return np.column_stack((c * q[:, 0] - s * q[:, 1], e + s * q[:, 0] + c * q[:, 1]))
+
+
+def _residuals(q, o, x) -> np.ndarray:
+    k = x[2]
+    p = _to_lane(q, x)
+    r = (p[:, 1] - 0.5 * k * (p ** 2).sum(axis=1)) - (o - 0.5 * k * o ** 2)
+    # Divide by the gradient's norm so residuals are (nearly) metres off the arc.
+    grad = np.hypot(k * p[:, 0], 1.0 - k * p[:, 1])
+    return r / np.maximum(grad, 0.2)
+
+
+def _solve(q, o, w, x, fp, iterations=6) -> np.ndarray:
+    prior = fp["curvature_prior"]
+    for _ in range(iterations):
+        r = _residuals(q, o, x)
+        huber = np.minimum(1.0, fp["huber_m"] / np.maximum(np.abs(r), 1e-9))
+        sw = np.sqrt(w * huber)
+        J = np.empty((len(q), 3))
+        for j, h in enumerate((1e-4, 1e-4, 1e-3)):
+            dx = np.zeros(3)
+            dx[j] = h
+            J[:, j] = (_residuals(q, o, x + dx) - r) / h
+        A = np.vstack((J * sw[:, None], [0.0, 0.0, prior]))
+        bvec = np.concatenate((-r * sw, [-prior * x[2]]))
+        step, *_ = np.linalg.lstsq(A, bvec, rcond=None)
+        x = x + step
+        x[1] = (x[1] + math.pi) % (2 * math.pi) - math.pi
+        x[2] = float(np.clip(x[2], -fp["max_curvature"], fp["max_curvature"]))
+        if np.abs(step[:2]).max() < 1e-5:
+            break
+    return x
+
+
+def vote(seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray, weight: np.ndarray, fp: dict):
+    """Duckietown's lane-filter idea: every ground segment votes for the (e, phi)
+    that would put its marking where it is; the mode is the starting point."""
+    d = seg_b - seg_a
+    alpha = np.arctan2(d[:, 1], d[:, 0])
+    n = np.column_stack((-np.sin(alpha), np.cos(alpha)))
+    e = seg_off - (n * seg_a).sum(axis=1)
+    phi = -alpha
+    e_edges = np.arange(-0.30, 0.30 + 1e-9, fp["vote_e_m"])
+    phi_edges = np.radians(np.arange(-70, 70 + 1e-9, fp["vote_phi_deg"]))
+    hist, _, _ = np.histogram2d(e, phi, bins=(e_edges, phi_edges), weights=weight)
+    if hist.max() <= 0:
+        return None
+    hist = np.pad(hist, 1)  # a 3x3 box sum lets neighbouring bins agree
+    box = sum(hist[1 + i:hist.shape[0] - 1 + i, 1 + j:hist.shape[1] - 1 + j] for i in (-1, 0, 1) for j in (-1, 0, 1))
+    i, j = np.unravel_index(np.argmax(box), box.shape)
+    return np.array([(e_edges[i] + e_edges[i + 1]) / 2, (phi_edges[j] + phi_edges[j + 1]) / 2, 0.0])
+
+
+def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
+             seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray,
+             road_fraction: float, fp: dict, lane: dict) -> LanePose:
+    """The lane pose from (N, 2) ground points with their markings' offsets and
+    kinds, started from the vote of (S, 2) ground segments a -> b."""
+    n_y, n_w = int((kinds == YELLOW).sum()), int((kinds == WHITE).sum())
+    near = (points[:, 0] > 0) & (points[:, 0] <= fp["max_point_distance_m"]) if len(points) else np.zeros(0, bool)
+    q, o, kind = points[near], offsets[near], kinds[near]
+    none = LanePose(False, "no_lines", yellow_points=n_y, white_points=n_w, inliers=np.zeros(len(points), bool))
+    if road_fraction < fp["min_road_fraction"]:
+        none.status = "off_road"
+        return none
+    if len(q) < fp["min_points"] or len(seg_a) == 0:
+        return none
+    fitted = _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none)
+    if not fitted.valid or fitted.inliers.sum() < 0.5 * len(q):
+        # Facing the other way puts the yellow line on our right, the white on our left,
+        # and no pose in our lane explains most of what we see.
+        y_pts, w_pts = q[kind == YELLOW], q[kind == WHITE]
+        if len(y_pts) >= 2 and len(w_pts) >= 2 and \
+                np.median(y_pts[:, 1]) < np.median(w_pts[:, 1]) - fp["wrong_way_margin_m"]:
+            none.status = "wrong_way"
+            return none
+    if fitted.valid:
+        inliers = np.zeros(len(points), bool)
+        inliers[np.flatnonzero(near)[fitted.inliers]] = True
+        fitted.inliers = inliers
+    return fitted
+
+
+def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none) -> LanePose:
+    """Vote, then robust refinement; ``none`` (invalid) when the points do not agree."""
+    mid_x = (seg_a[:, 0] + seg_b[:, 0]) / 2
+    seg_w = np.linalg.norm(seg_b - seg_a, axis=1) / (1.0 + (mid_x / fp["near_scale_m"]) ** 2)
+    seg_w = np.where(mid_x <= fp["max_point_distance_m"], seg_w, 0.0)
+    x = vote(seg_a, seg_b, seg_off, seg_w, fp)
+    if x is None:
+        return none
+    w = 1.0 / (1.0 + (q[:, 0] / fp["near_scale_m"]) ** 2)
+    w = np.where(kind == YELLOW, w * fp["yellow_weight"], w)
+    # Straight-road votes miss on curves, so try each curvature the map has and keep
+    # the fit that explains the most points (a truncated-square robust cost).
+    best = None
+    for k0 in fp["curvature_starts"]:
+        xk = np.array([x[0], x[1], k0])
+        for gate in fp["gates_m"]:
+            keep = np.abs(_residuals(q, o, xk)) <= gate
+            if keep.sum() < fp["min_points"]:
+                break
+            xk = _solve(q[keep], o[keep], w[keep], xk, fp)
+        r = _residuals(q, o, xk)
+        cost = float(np.sum(w * np.minimum(r ** 2, fp["gate_m"] ** 2)))
+        if best is None or cost < best[0]:
+            best = (cost, xk, r)
+    _, x, r = best
+    keep = np.abs(r) <= fp["gate_m"]
+    if keep.sum() < fp["min_points"]:
+        return none
+    rms = float(np.sqrt(np.average(r[keep] ** 2, weights=w[keep])))
+    kinds_in = set(kind[keep].tolist())
+    both = kinds_in == {YELLOW, WHITE}
+    e, phi = float(x[0]), float(x[1])
+    if abs(e) > lane["width_m"]:
+        none.status = "off_road"
+        return none
+    confidence = (1.0 - math.exp(-keep.sum() / 12.0)) * math.exp(-(rms / 0.02) ** 2) * (1.0 if both else 0.6)
+    return LanePose(True, "ok" if both else "one_line", e, phi, float(x[2]), float(confidence), rms, keep,
+                    none.yellow_points, none.white_points)
