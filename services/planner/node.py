@@ -106,6 +106,9 @@ class PlannerNode:
 
     def _answer(self) -> None:
         lane, self.pending_lane = self.pending_lane, None
+        # Targets already here but not yet taken from their queue belong to this answer too.
+        while (got := self.targets.take()) is not None:
+            self._on_target(got.key, got.msg)
         if self.last_answer is not None and (lane.seq < self.last_answer[0] or lane.stamp < self.last_answer[1]):
             self.log.info("frame seq went back (%d after %d): new episode, planner reset", lane.seq, self.last_answer[0])
             self._reset()
