@@ -1,6 +1,7 @@
 """The ArUco tracker: find the leader's rear marker, then its pose by IPPE.
 
-Detection uses OpenCV's ``ArucoDetector`` (DICT_4X4_50, sub-pixel corners) and
+Detection uses OpenCV's ``ArucoDetector`` (DICT_4X4_50, sub-pixel corners,
+then ``edges.refine_corners`` from the marker's whole outer edges) and
 looks first in a window around where the marker was last frame, which is far
 cheaper than the whole image; it falls back to the whole image when the window
 has nothing. Pose comes from ``pose.solve_candidates`` (both IPPE solutions) and
@@ -17,6 +18,7 @@ import cv2
 import numpy as np
 
 from services.tracker import pose
+from services.tracker.edges import refine_corners
 from services.tracker.estimator import CameraModel, Estimate
 
 DICTIONARIES = {"DICT_4X4_50": cv2.aruco.DICT_4X4_50}
@@ -46,7 +48,7 @@ class ArucoEstimator:
     def __init__(self, marker_id: int = 0, marker_size_m: float = 0.05, *, dictionary: str = "DICT_4X4_50",
                  detector: Optional[dict] = None, roi_margin: float = 1.5, roi_min_px: int = 48,
                  continuity_s: float = 0.5, confidence_side_px: float = 30.0,
-                 confidence_error_px: float = 1.0, disambiguation: pose.Disambiguation = pose.Disambiguation()):
+                 confidence_error_px: float = 1.0, edge_refine: bool = True, disambiguation: pose.Disambiguation = pose.Disambiguation()):
         if dictionary not in DICTIONARIES:
             raise ValueError(f"dictionary {dictionary!r} unknown; known: {', '.join(DICTIONARIES)}")
         if marker_size_m <= 0:
@@ -62,6 +64,7 @@ class ArucoEstimator:
         self.confidence_side_px = confidence_side_px
         self.confidence_error_px = confidence_error_px
         self.disambiguation = disambiguation
+        self.edge_refine = edge_refine
         self._track: Optional[_Track] = None
         self.windowed_hits = 0  # frames answered from the window alone (diagnostics, benchmarks)
 
@@ -89,7 +92,7 @@ class ArucoEstimator:
         return best.astype(np.float64) + np.asarray(offset, dtype=np.float64)
 
     def _window(self, shape) -> Optional[tuple[int, int, int, int]]:
-        if self._track is None:
+        if self._track is None or self.roi_margin <= 0:  # roi_margin 0: whole frame every time
             return None
         c = self._track.corners
         x0, y0 = c.min(axis=0)
@@ -119,6 +122,8 @@ class ArucoEstimator:
         corners = self.detect(gray)
         if corners is None:
             return Estimate(found=False)
+        if self.edge_refine:
+            corners = refine_corners(gray, corners)
         candidates = pose.solve_candidates(corners, self.marker_size_m, camera.K, camera.D, camera.pitch_rad)
         if not candidates:
             return Estimate(found=False)

@@ -10,7 +10,7 @@ aruco:
   marker_size_m: 0.05     # black square's side, without the white margin
   dictionary: DICT_4X4_50
   # Search a window around last frame's marker first: this much of the marker's
-  # size on every side, and at least this many pixels across.
+  # size on every side, and at least this many pixels across (0: whole frame always).
   roi_margin: 1.5
   roi_min_px: 48
   # Seconds of sim time a previous yaw stays good for choosing between the two
@@ -20,6 +20,9 @@ aruco:
   # term exp(-(reprojection error / this)^2).
   confidence_side_px: 30.0
   confidence_error_px: 1.0
+  # Refine OpenCV's corners from the marker's four outer edges (services/tracker/edges.py):
+  # removes cornerSubPix's inward pull of ~0.3 px, which made distances long.
+  edge_refine: true
   # The second IPPE solution is out when its squared residual exceeds the
   # best's by clear_chi2 * corner_noise_px^2 (see pose.Disambiguation);
   # otherwise continuity with the last yaw decides.
@@ -29,6 +32,11 @@ aruco:
   # OpenCV DetectorParameters fields, by their OpenCV names; sub-pixel corner
   # refinement is always on.
   detector:
+    # One adaptive-threshold pass instead of OpenCV's three (3, 13, 23 px): the
+    # sim's marker is crisp, one window finds it from 0.1 m to beyond 1 m, and
+    # the whole-frame search costs a third.
+    adaptiveThreshWinSizeMin: 13
+    adaptiveThreshWinSizeMax: 13
     cornerRefinementWinSize: 5
     cornerRefinementMaxIterations: 30
     cornerRefinementMinAccuracy: 0.01
