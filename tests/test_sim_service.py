@@ -1,0 +1,172 @@
+"""The sim service as a real process in its own environment, on a real router."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from shared import keys, schema
+from shared.bus import Node
+from tests.procs import SIM_PYTHON
+
+pytestmark = pytest.mark.sim
+
+START_TIMEOUT_S = 40.0  # import ~2.5 s and construction ~3 s, on a loaded 2-core box
+
+
+def start_sim(spawn, router, *extra, name="sim"):
+    return spawn([SIM_PYTHON, "-m", "services.sim", "--map", "ETH_small_intersect", "--seed", "3",
+                  "--route", "random:4", *extra], name, env=router.env)
+
+
+def first(sub, proc, timeout=START_TIMEOUT_S):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = sub.recv(timeout=0.5)
+        if got is not None:
+            return got
+        assert proc.alive(), f"sim exited early:\n{proc.output()[-3000:]}"
+    raise AssertionError(f"nothing from the sim within {timeout} s:\n{proc.output()[-3000:]}")
+
+
+def drive(node, truths, images, proc, frames, v, omega, cmd=None):
+    """Answer ``frames`` lockstep frames with (v, omega); returns the truths seen."""
+    cmds = node.publisher(keys.PLANNER_CMD)
+    seen = []
+    for _ in range(frames):
+        truth = first(truths, proc).msg
+        image = first(images, proc).msg
+        assert image.seq == truth.seq
+        seen.append(truth)
+        cmds.put(cmd(truth.seq) if cmd else schema.Command(seq=truth.seq, stamp=truth.stamp, linear_mps=v,
+                                                           angular_radps=omega, source="test"))
+    return seen
+
+
+def test_frames_and_truth_arrive_and_commands_move_the_follower(router, spawn):
+    proc = start_sim(spawn, router, "--clock", "lockstep", "--lockstep-timeout", "5")
+    with Node("test", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH)
+        images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)
+        infos = node.subscribe(keys.CAMERA_INFO)
+        episodes = node.subscribe(keys.SIM_EPISODE)
+        # straight ahead for 2 s of sim time: the robot's lag settles within ~1 s
+        seen = drive(node, truths, images, proc, 60, 0.3, 0.0)
+        info = first(infos, proc).msg
+        assert (info.width, info.height) == (640, 480)
+        assert 0.05 < info.camera_height_m < 0.2 and 0.2 < info.camera_pitch_rad < 0.5
+        assert info.K[0] == pytest.approx(240 / math.tan(math.radians(37.5)), rel=1e-3)
+        image = images.recv(timeout=0) or None
+        a, b = seen[0].follower, seen[-1].follower
+        moved = math.hypot(b.x - a.x, b.y - a.y)
+        heading = math.atan2(b.y - a.y, b.x - a.x)
+        # 0.3 m/s after a ~0.15 s delay and 0.2 s lag: 0.3 * (2 - 0.35) ~ 0.5 m
+        assert 0.4 < moved < 0.6, moved
+        assert abs(math.remainder(heading - a.theta, math.tau)) < 0.1
+        assert seen[-1].follower_speed_mps == pytest.approx(0.3, abs=0.03)
+        # now turn on the spot, left: theta grows at ~omega
+        turned = drive(node, truths, images, proc, 45, 0.0, 2.0)
+        dtheta = math.remainder(turned[-1].follower.theta - turned[15].follower.theta, math.tau)
+        assert dtheta == pytest.approx(2.0 * 29 / 30, rel=0.1)
+        assert all(t.leader_distance_m > 0 for t in seen)
+        assert seen[0].leader_visible and seen[0].marker_visible and seen[0].leader_box is not None
+        assert seen[0].lane_offset_m == pytest.approx(0.0, abs=0.01)
+        kinds = []
+        while (ev := episodes.take()) is not None:
+            kinds.append(ev.msg.kind)
+        assert "reset" in kinds or proc.alive()
+
+
+def test_bad_commands_are_rejected_and_stop_the_robot(router, spawn):
+    proc = start_sim(spawn, router, "--clock", "lockstep", "--lockstep-timeout", "5")
+    with Node("test", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH)
+        images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)
+        drive(node, truths, images, proc, 40, 0.3, 0.0)
+        raw = node.session.declare_publisher(keys.PLANNER_CMD.key())
+        garbage = [b"\x00\xff not msgpack", schema.encode(schema.Image(width=1, height=1, data=b"abc")),
+                   b'\x84\xa1v\x01\xa3seq\x00\xaalinear_mps\xcb\x7f\xf8\x00\x00\x00\x00\x00\x00\xadangular_radps\x00',
+                   b"\x80" * 10]
+        stopped = []
+        for junk in garbage * 5:
+            truth = first(truths, proc).msg
+            first(images, proc)
+            raw.put(junk)
+            stopped.append(truth)
+        # an out-of-range speed (schema bound 1.2 m/s) is rejected the same way
+        for _ in range(5):
+            truth = first(truths, proc).msg
+            first(images, proc)
+            raw.put(b'\x83\xa3seq' + bytes([truth.seq & 0x7F]) + b'\xaalinear_mps\xcb@\x14\x00\x00\x00\x00\x00\x00'
+                    b'\xadangular_radps\xcb\x00\x00\x00\x00\x00\x00\x00\x00')
+            stopped.append(truth)
+        raw.undeclare()
+        assert stopped[-1].follower_speed_mps < 0.05, "the robot must stop on rejected commands"
+        assert proc.alive(), proc.output()[-2000:]
+        drive(node, truths, images, proc, 3, 0.0, 0.0)  # still serving
+    out = proc.output()
+    assert "malformed" in out
+
+
+def test_episode_control_resets_with_map_seed_route(router, spawn):
+    proc = start_sim(spawn, router, "--clock", "lockstep", "--lockstep-timeout", "0.05")
+    with Node("test", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH)
+        first(truths, proc)
+        st = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="status"), schema.EpisodeStatus)
+        assert st.ok and st.map_name == "ETH_small_intersect" and st.seed == 3 and st.clock == "lockstep"
+        st = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="reset", map_name="ETH_large_intersect",
+                                                                  seed=5, route="random:3"),
+                          schema.EpisodeStatus, timeout=30)
+        assert st.ok, st.error
+        assert (st.map_name, st.seed, len(st.route)) == ("ETH_large_intersect", 5, 3)
+        # the same turns spelled out are the same legal route
+        again = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="reset", seed=5, route=st.route),
+                             schema.EpisodeStatus, timeout=30)
+        assert again.ok and again.route == st.route, again.error
+        maybe = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="reset", seed=5, route="X"),
+                             schema.EpisodeStatus, timeout=30)
+        assert not maybe.ok and "L, S or R" in maybe.error
+        bad = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="reset", map_name="no_such_map"),
+                           schema.EpisodeStatus, timeout=30)
+        assert not bad.ok and "unknown map" in bad.error and "ETH_small_intersect" in bad.error
+        st = node.request(keys.SIM_CONTROL, schema.EpisodeRequest(action="status"), schema.EpisodeStatus)
+        assert st.ok and st.map_name == "ETH_large_intersect"
+        assert proc.alive()
+
+
+def poses(spawn, router, name):
+    proc = start_sim(spawn, router, "--clock", "lockstep", "--lockstep-timeout", "5", "--seed", "11",
+                     "--max-frames", "40", name=name)
+    out = []
+    with Node(f"test-{name}", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH)
+        images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)
+
+        def cmd(seq):  # a deterministic wiggle
+            return schema.Command(seq=seq, linear_mps=0.25, angular_radps=1.5 * math.sin(seq / 6.0))
+
+        seen = drive(node, truths, images, proc, 39, 0, 0, cmd=cmd)
+        out = [(t.follower.x, t.follower.y, t.follower.theta, t.leader.x, t.leader.y) for t in seen]
+    assert proc.wait(20) == 0
+    return np.array(out)
+
+
+def test_same_seed_lockstep_runs_give_identical_poses(router, spawn):
+    a = poses(spawn, router, "sim-a")
+    b = poses(spawn, router, "sim-b")
+    assert len(a) == len(b) == 39
+    assert np.array_equal(a, b)
+    assert np.ptp(a[:, 0]) + np.ptp(a[:, 1]) > 0.1  # it did move
+
+
+def test_clear_errors_for_unknown_map_and_off_road_start(router, spawn):
+    proc = start_sim(spawn, router, "--map", "ETH_smal_intersect")
+    assert proc.wait(40) == 2
+    assert "unknown map" in proc.output() and "ETH_small_intersect" in proc.output()
+    proc = start_sim(spawn, router, "--start=-3,4,0", name="sim-offroad")
+    assert proc.wait(40) == 2
+    assert "off the road" in proc.output()
