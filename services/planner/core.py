@@ -154,14 +154,13 @@ class Planner:
             return
         remaining = lane.stop_line_distance_m + ip["camera_forward_m"]
         sl = self.stop_line
-        if sl is not None and abs(self._remaining(sl) - remaining) < 0.15:
-            self.stop_line = StopLine(remaining, self.odom.distance, sl.sightings + 1)
-        else:
-            self.stop_line = StopLine(remaining, self.odom.distance, 1)
+        same = sl is not None and abs(self._remaining(sl) - remaining) < 0.15
+        self.stop_line = StopLine(remaining, self.odom.distance, sl.sightings + 1 if same else 1)
         if self.stop_line.sightings >= ip["min_sightings"]:
             heading = lane.heading_rad if lane.valid else 0.0
             offset = lane.lateral_offset_m if lane.valid else 0.0
-            self.detector.observe_stop_line(pose, remaining, heading, offset)
+            self.detector.observe_stop_line(pose, remaining, heading, offset,
+                                            same_as_last=self.stop_line.sightings > ip["min_sightings"])
 
     def _remaining(self, sl: StopLine) -> float:
         return sl.remaining_m - (self.odom.distance - sl.at_distance)

@@ -92,18 +92,26 @@ class ManoeuvreDetector:
     # --- inputs ------------------------------------------------------------
 
     def observe_stop_line(self, pose: Pose, distance_ahead_m: float, lane_heading_rad: float,
-                          lateral_offset_m: float) -> None:
-        """A stop line ``distance_ahead_m`` ahead of the axle, seen from ``pose``."""
+                          lateral_offset_m: float, same_as_last: bool = False) -> None:
+        """A stop line ``distance_ahead_m`` ahead of the axle, seen from ``pose``.
+
+        ``same_as_last``: the caller's countdown says this is the line it saw
+        last frame; then the newest sighting replaces the line's position and
+        road direction (closer sightings are the accurate ones, and the first
+        one may have come from the end of a curve).
+        """
         road = wrap(pose.theta - lane_heading_rad)
         # The point on the right-lane centre where the line is: ahead along the road, back to the centre.
         x = pose.x + distance_ahead_m * math.cos(road) + lateral_offset_m * math.sin(road)
         y = pose.y + distance_ahead_m * math.sin(road) - lateral_offset_m * math.cos(road)
+        open_lines = [line for line in self._lines if not line.popped]
+        if same_as_last and open_lines:
+            line = open_lines[-1]
+            line.x, line.y, line.road_heading = x, y, road
+            return
         for line in self._lines:
             if math.hypot(line.x - x, line.y - y) <= self.same_line_m:
-                if line.decided is None:
-                    # Closer sightings are more accurate: move the line toward them.
-                    line.x, line.y = 0.5 * (line.x + x), 0.5 * (line.y + y)
-                return
+                return  # one we know (perhaps one already passed)
         self._lines.append(_Intersection(x, y, road))
         del self._lines[:-6]
 

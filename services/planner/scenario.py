@@ -167,11 +167,17 @@ class World:
         n = self.rng.gauss if self.noise else (lambda mu, sigma: mu)
         in_int = self.road.in_intersection(s)
         stop_dist = None
+        fp = self.follower.pose
+        cam = Pose(*fp.to_world(CAMERA_FORWARD, 0.0), fp.theta)
         for sl in self.road.stop_lines:
-            ahead = sl - s - CAMERA_FORWARD
-            if self.stop_line_range[0] <= ahead <= self.stop_line_range[1]:
-                stop_dist = max(0.0, n(ahead, 0.01))
-                break
+            if sl < s:
+                continue
+            # Seen only when it is really in front of the camera (not around a curve): the
+            # line's centre within the near and far range ahead and within the lane's width.
+            lx, ly = cam.to_local(*self.road.pose_at(sl).to_world(0.0, 0.0)[:2])
+            if self.stop_line_range[0] <= lx <= self.stop_line_range[1] and abs(ly) < 0.12:
+                stop_dist = max(0.0, n(lx, 0.01))
+            break
         valid = not in_int and abs(lateral) < 0.25
         lane = schema.LaneEstimate(
             seq=self.seq, stamp=self.t, valid=valid, status="ok" if valid else "no_lines",

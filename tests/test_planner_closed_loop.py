@@ -1,0 +1,85 @@
+"""The planner core in the loop with a scripted kinematic world (services.planner.scenario).
+
+Not the sim: a check that the pieces add up to following a leader through
+intersections, curves and a tracker swap, measured the way the benchmark will
+measure it (turn agreement, collisions, gap in band, lateral error).
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+
+import pytest
+
+from services.planner import scenario as sc
+from services.planner.core import Planner
+from shared.params import load_params
+
+DEFAULTS = Path(__file__).resolve().parent.parent / "services/planner/defaults.yaml"
+
+ROUTE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.6), ("curve", "RIGHT"), ("straight", 0.6),
+         ("intersection", "STRAIGHT"), ("straight", 0.6), ("intersection", "RIGHT"), ("straight", 0.6),
+         ("curve", "LEFT"), ("straight", 0.6), ("intersection", "LEFT"), ("straight", 0.9)]
+
+
+def drive(pieces, seconds, policy="prefer=aruco", trackers=("aruco",), seed=0, leader_speed=0.2, hook=None):
+    params = load_params(DEFAULTS)
+    world = sc.World(sc.build_road(pieces), seed=seed, trackers=trackers, leader_speed=leader_speed)
+    planner = Planner(params, policy)
+    log = []
+    for i in range(int(seconds * 30)):
+        if hook:
+            hook(i, world, planner)
+        frame = world.observe()
+        cmd, state = planner.step(frame.lane, frame.targets)
+        s, lateral, _ = world.follower_s()
+        log.append((state.state, state.reason, state.tracker, cmd.linear_mps, lateral, world.gaps[-1]))
+        world.apply(cmd)
+    return world, planner, log
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_follows_through_four_intersections_taking_the_leaders_turns(seed):
+    world, planner, log = drive(ROUTE, 45.0, seed=seed)
+    leader_turns = [a for kind, a in ROUTE if kind == "intersection"]
+    assert planner.turns_taken == leader_turns
+    assert planner.detector.decisions == leader_turns  # from the leader, not from the default
+    assert not world.collided
+    lateral = [abs(entry[4]) for entry in log]
+    assert max(lateral) < 0.12  # the lane is 0.29 m wide from the centre line to the edge
+    moving = [entry[5] for entry in log[30:] if entry[0] != "STOPPED"]
+    in_band = sum(abs(g - 0.45) <= 0.10 for g in moving) / len(moving)
+    assert in_band >= 0.85, f"gap in band {in_band:.0%}, median {statistics.median(moving):.2f} m"
+    assert not any(entry[0] == "STOPPED" for entry in log[15:]), "never stopped once under way"
+
+
+def test_tracker_killed_mid_run_is_replaced_without_a_stop():
+    def hook(i, world, planner):
+        if i == 0:
+            planner.set_tracker_alive("aruco", True)
+            planner.set_tracker_alive("aruco_b", True)
+        if i == 150:  # the one in use dies: its token goes, its messages stop
+            planner.set_tracker_alive("aruco", False)
+            world.trackers.remove("aruco")
+
+    world, planner, log = drive(ROUTE[:3], 12.0, policy="prefer=aruco,aruco_b", trackers=("aruco", "aruco_b"),
+                                hook=hook)
+    assert {entry[2] for entry in log[20:150]} == {"aruco"}
+    assert {entry[2] for entry in log[151:]} == {"aruco_b"}
+    assert all(entry[3] > 0 for entry in log[140:200])
+    assert planner.turns_taken == ["LEFT"]
+
+
+def test_fuse_follows_like_prefer():
+    world, planner, log = drive(ROUTE[:5], 16.0, policy="fuse", trackers=("aruco", "dolo"))
+    assert planner.turns_taken == ["LEFT"] and not world.collided
+    assert any(entry[2] == "aruco+dolo" for entry in log)
+
+
+def test_leader_that_stops_dead_stops_the_follower_short_of_it():
+    world, planner, log = drive([("straight", 4.0)], 10.0, leader_speed=lambda t: 0.2 if t < 3.0 else 0.0)
+    assert not world.collided
+    assert min(world.gaps) > 0.2
+    assert log[-1][3] == 0.0
+    assert log[-1][0] in ("STOPPED", "FOLLOWING")
