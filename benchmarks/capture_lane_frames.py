@@ -84,7 +84,7 @@ def stop_line_distance(env, cam_xz, angle) -> float | None:
     return None
 
 
-def sample_poses(env, sim_mod, rng, n, off_road_share=0.08):
+def sample_poses(env, sim_mod, rng, n, off_road_share=0.08, wrong_way_share=0.0):
     import numpy as np
     drivable = [t for t in env.grid if t["drivable"]]
     non_drivable = [t for t in env.grid if not t["drivable"]]
@@ -120,6 +120,11 @@ def sample_poses(env, sim_mod, rng, n, off_road_share=0.08):
         angle = heading_of(tangent) + dheading
         if not env._valid_pose(pos, angle):
             continue
+        if rng.random() < wrong_way_share:
+            # In the lane but facing against it: the estimate must say so, not give a pose.
+            out.append(dict(pos=pos, angle=angle + math.pi, offset=None, heading=None, kind=kind, on_road=True,
+                            wrong_way=True))
+            continue
         out.append(dict(pos=pos, angle=angle, offset=offset, heading=dheading, kind=kind, on_road=True))
     return out
 
@@ -131,6 +136,7 @@ def main(argv=None) -> int:
     parser.add_argument("--per-map", type=int, default=160)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality")
+    parser.add_argument("--wrong-way-share", type=float, default=0.0, help="share of poses turned to face against the lane")
     args = parser.parse_args(argv)
 
     import cv2
@@ -145,7 +151,7 @@ def main(argv=None) -> int:
                                     camera_width=640, camera_height=480, seed=args.seed, max_steps=10**9)
             env.reset()
             info = camera_info(env, sim_mod)
-            for k, pose in enumerate(sample_poses(env, sim_mod, rng, args.per_map)):
+            for k, pose in enumerate(sample_poses(env, sim_mod, rng, args.per_map, wrong_way_share=args.wrong_way_share)):
                 env.cur_pos, env.cur_angle = pose["pos"], pose["angle"]
                 rgb = env.render_obs()
                 name = f"{map_name}_{k:04d}.jpg"
@@ -161,6 +167,7 @@ def main(argv=None) -> int:
                     sim_lane = None
                 index.write(json.dumps(dict(
                     file=name, map=map_name, tile_kind=pose["kind"], on_road=pose["on_road"],
+                    wrong_way=pose.get("wrong_way", False),
                     lane_offset_m=pose["offset"], lane_heading_rad=pose["heading"], stop_line_distance_m=stop,
                     sim_lane_pos2=sim_lane, pose=[float(pose["pos"][0]), float(pose["pos"][2]), float(pose["angle"])],
                     camera=info)) + "\n")

@@ -62,3 +62,4 @@ fit:
   min_points: 3           # fewer inlier points than this: no estimate
   min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
   wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way
+  wrong_way_range_m: 0.6  # only lines this close count for that test

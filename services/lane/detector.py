@@ -249,16 +249,20 @@ class LaneDetector:
         e, phi = (fitted.lateral_m, fitted.heading_rad) if fitted.valid else (0.0, 0.0)
         ya, yb = _lane_y(ga, e, phi), _lane_y(gb, e, phi)
         lo, hi = np.minimum(ya, yb), np.maximum(ya, yb)
-        overlap = np.minimum(hi, lane["yellow_m"]) - np.maximum(lo, lane["white_inner_m"])
-        cand = ok & (overlap >= rp["min_lane_overlap_m"]) & (dist <= rp["max_distance_m"])
-        if not cand.any():
-            return segs, None
-        best = np.argmin(np.where(cand, dist, np.inf))
-        same = cand & (np.abs(dist - dist[best]) <= rp["merge_m"])
-        xs = np.concatenate((a[same, 0], b[same, 0]))
-        length_px = float(xs.max() - xs.min()) / scale
-        line = np.stack((a[best], b[best])) / scale
-        return segs, StopLine(float(np.median(dist[same])), length_px, line)
+        cand = ok & (dist <= rp["max_distance_m"])
+        # Hough cuts a slightly slanted edge into short pieces: judge each nearest
+        # group of pieces together, and keep the first one that crosses our lane.
+        for i in np.argsort(np.where(cand, dist, np.inf)):
+            if not cand[i]:
+                break
+            same = cand & (np.abs(dist - dist[i]) <= rp["merge_m"])
+            overlap = min(hi[same].max(), lane["yellow_m"]) - max(lo[same].min(), lane["white_inner_m"])
+            if overlap >= rp["min_lane_overlap_m"]:
+                xs = np.concatenate((a[same, 0], b[same, 0]))
+                ends = np.concatenate((a[same], b[same]))
+                line = np.stack((ends[np.argmin(ends[:, 0])], ends[np.argmax(ends[:, 0])])) / scale
+                return segs, StopLine(float(np.median(dist[same])), float(xs.max() - xs.min()) / scale, line)
+        return segs, None
 
 
 def _line_distance(p, a, b) -> np.ndarray:

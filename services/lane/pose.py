@@ -110,8 +110,9 @@ def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
     if not fitted.valid or fitted.inliers.sum() < 0.5 * len(q):
         # Facing the other way puts the yellow line on our right, the white on our left,
         # and no pose in our lane explains most of what we see.
-        y_pts, w_pts = q[kind == YELLOW], q[kind == WHITE]
-        if len(y_pts) >= 2 and len(w_pts) >= 2 and \
+        close = q[:, 0] <= fp["wrong_way_range_m"]  # far lines may belong to other roads
+        y_pts, w_pts = q[close & (kind == YELLOW)], q[close & (kind == WHITE)]
+        if len(y_pts) >= 2 and len(w_pts) >= 3 and \
                 np.median(y_pts[:, 1]) < np.median(w_pts[:, 1]) - fp["wrong_way_margin_m"]:
             none.status = "wrong_way"
             return none

@@ -1,0 +1,113 @@
+"""The lane service: camera frames in, one LaneEstimate per frame out.
+
+    python -m services.lane [--params FILE] [--set fit.gate_m=0.04] [bus args]
+
+``FrameLane`` turns messages into LaneEstimates with no bus (tests drive it
+directly); ``run`` only moves messages between it and Zenoh. Frames arrive
+latest-only, so a slow detector skips frames rather than falling behind.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from services.lane.detector import DEFAULTS, Detection, LaneDetector
+from services.lane.ground import Camera
+from shared import keys, params as params_mod, schema
+from shared.bus import Node, add_bus_args, setup_logging
+
+
+class FrameError(ValueError):
+    pass
+
+
+def to_bgr(image: schema.Image) -> np.ndarray:
+    if image.encoding == "bgr8":
+        return np.frombuffer(image.data, np.uint8).reshape(image.height, image.width, 3)
+    bgr = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
+    if bgr is None or bgr.shape[:2] != (image.height, image.width):
+        raise FrameError(f"jpeg frame {image.seq} does not decode to {image.width}x{image.height}")
+    return bgr
+
+
+def to_estimate(det: Detection, image: schema.Image, ms: float) -> schema.LaneEstimate:
+    pose = det.pose
+    stop = det.stop_line
+    return schema.LaneEstimate(
+        seq=image.seq, stamp=image.stamp, valid=pose.valid, status=pose.status,
+        lateral_offset_m=pose.lateral_m if pose.valid else 0.0,
+        heading_rad=pose.heading_rad if pose.valid else 0.0,
+        confidence=min(max(pose.confidence, 0.0), 1.0) if pose.valid else 0.0,
+        stop_line_distance_m=stop.distance_m if stop else None,
+        stop_line_length_px=stop.length_px if stop else 0.0,
+        yellow_segments=len(det.yellow_segments), white_segments=len(det.white_segments),
+        red_segments=len(det.red_segments), processing_ms=ms,
+    )
+
+
+class FrameLane:
+    """Messages to LaneEstimates: keeps the camera model and the detector."""
+
+    def __init__(self, params: dict, log: Optional[logging.Logger] = None):
+        self.detector = LaneDetector(params)
+        self.camera: Optional[Camera] = None
+        self.log = log or logging.getLogger("duckiefollow.lane")
+        self._warned: set[str] = set()
+
+    def on_camera_info(self, info: schema.CameraInfo) -> None:
+        self.camera = Camera.from_info(info)
+
+    def on_image(self, image: schema.Image) -> schema.LaneEstimate:
+        start = time.perf_counter()
+        if self.camera is None:
+            return self._nothing(image, "no_camera_info", start, "no CameraInfo yet: publishing valid=false until it comes")
+        try:
+            bgr = to_bgr(image)
+        except (FrameError, ValueError) as err:
+            return self._nothing(image, "bad_frame", start, f"{err} (further bad frames are not logged)")
+        det = self.detector.detect(bgr, self.camera)
+        return to_estimate(det, image, (time.perf_counter() - start) * 1000.0)
+
+    def _nothing(self, image, status, start, warning) -> schema.LaneEstimate:
+        if status not in self._warned:
+            self._warned.add(status)
+            self.log.warning(warning)
+        return schema.LaneEstimate(seq=image.seq, stamp=image.stamp, valid=False, status=status,
+                                   processing_ms=(time.perf_counter() - start) * 1000.0)
+
+
+def run(node: Node, lane: FrameLane) -> None:
+    images = node.subscribe(keys.CAMERA_IMAGE)
+    infos = node.subscribe(keys.CAMERA_INFO)
+    out = node.publisher(keys.LANE)
+    node.log.info("lane detector up: %s -> %s", images.key_expr, out.key)
+    for got in node.events(timeout=0.5):
+        if got is None:
+            continue
+        if got.topic is keys.CAMERA_INFO:
+            lane.on_camera_info(got.msg)
+        elif got.topic is keys.CAMERA_IMAGE:
+            # Apply any CameraInfo that came with it first, so the frame uses it.
+            while infos.pending():
+                lane.on_camera_info(infos.take().msg)
+            out.put(lane.on_image(got.msg))
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m services.lane", description="Lane detector service")
+    add_bus_args(parser)
+    params_mod.add_param_args(parser)
+    parser.add_argument("-v", "--verbose", action="store_true")
+    args = parser.parse_args(argv)
+    log = setup_logging("lane", args.verbose)
+    cv2.setNumThreads(1)  # one frame at a time; leave the other cores to the sim and trackers
+    params = params_mod.load_params(DEFAULTS, args.params, args.set)
+    with Node("lane", args) as node:
+        run(node, FrameLane(params, log))
+    return 0

@@ -1,0 +1,68 @@
+"""The lane service as a real process behind a real router: frames in, estimates out."""
+
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import cv2
+
+from shared import keys, schema
+from shared.bus import Node
+from tests.procs import MAIN_PYTHON
+
+DATA = Path(__file__).parent / "data/lane"
+
+
+def test_lane_node_answers_every_frame_with_its_seq(router, spawn):
+    rows = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()]
+    row = next(r for r in rows if r["role"] == "stop")
+    proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
+    bgr = cv2.imread(str(DATA / row["file"]))
+    cam = row["camera"]
+    info = schema.CameraInfo(width=cam["width"], height=cam["height"], K=cam["K"], D=cam["D"],
+                             camera_height_m=cam["camera_height_m"], camera_pitch_rad=cam["camera_pitch_rad"],
+                             camera_forward_m=cam["camera_forward_m"])
+    with Node("test", router.args(), handle_signals=False) as node:
+        lanes = node.subscribe(keys.LANE)
+        images, infos = node.publisher(keys.CAMERA_IMAGE), node.publisher(keys.CAMERA_INFO)
+        got = {}
+        deadline = time.monotonic() + 30
+        seq = 40
+        # Latest-only images may be dropped while the service starts: resend until answered.
+        while time.monotonic() < deadline and not any(m.valid for m in got.values()):
+            assert proc.alive(), proc.output()
+            infos.put(info)
+            seq += 1
+            encoding = "jpeg" if seq % 2 else "bgr8"
+            data = cv2.imencode(".jpg", bgr)[1].tobytes() if encoding == "jpeg" else bgr.tobytes()
+            images.put(schema.Image(seq=seq, stamp=seq * 0.05, width=640, height=480, encoding=encoding, data=data))
+            msg = lanes.recv(timeout=0.5)
+            while msg is not None:
+                got[msg.msg.seq] = msg.msg
+                msg = lanes.take()
+        answered = [m for m in got.values() if m.valid]
+        assert answered, f"no valid LaneEstimate; got {list(got.values())[:3]}\n{proc.output()[-2000:]}"
+        est = answered[0]
+        assert 40 < est.seq <= seq and est.stamp == est.seq * 0.05
+        assert abs(est.lateral_offset_m - row["lane_offset_m"]) < 0.02
+        assert est.stop_line_distance_m is not None
+        assert abs(est.stop_line_distance_m - row["stop_line_distance_m"]) < 0.05
+        assert est.confidence > 0 and est.processing_ms > 0
+
+
+def test_lane_node_without_camera_info_says_so(router, spawn):
+    proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
+    bgr = cv2.imread(str(DATA / "lane_udem1_0004.jpg"))
+    with Node("test", router.args(), handle_signals=False) as node:
+        lanes = node.subscribe(keys.LANE)
+        images = node.publisher(keys.CAMERA_IMAGE)
+        deadline, msg, seq = time.monotonic() + 30, None, 0
+        while msg is None and time.monotonic() < deadline:
+            assert proc.alive(), proc.output()
+            seq += 1
+            images.put(schema.Image(seq=seq, width=640, height=480, data=bgr.tobytes()))
+            msg = lanes.recv(timeout=0.5)
+        assert msg is not None, proc.output()
+        assert not msg.msg.valid and msg.msg.status == "no_camera_info" and msg.msg.seq <= seq
