@@ -170,3 +170,42 @@ def test_clear_errors_for_unknown_map_and_off_road_start(router, spawn):
     proc = start_sim(spawn, router, "--start=-3,4,0", name="sim-offroad")
     assert proc.wait(40) == 2
     assert "off the road" in proc.output()
+
+
+def test_realtime_uses_the_latest_command_and_a_stale_one_stops_the_robot(router, spawn):
+    proc = start_sim(spawn, router, "--clock", "realtime", "--rate", "30")
+    with Node("test", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH, latest_only=True)
+        cmds = node.publisher(keys.PLANNER_CMD)
+        first(truths, proc)
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < 2.0:
+            cmds.put(schema.Command(linear_mps=0.3, angular_radps=0.0, source="test"))
+            time.sleep(0.05)
+        moving = first(truths, proc).msg
+        time.sleep(1.5)  # no commands: stale after 0.25 s, then the robot's lag
+        stopped = first(truths, proc).msg
+    assert moving.follower_speed_mps > 0.2, moving.follower_speed_mps
+    assert stopped.follower_speed_mps < 0.02, stopped.follower_speed_mps
+    # realtime: sim time advances with the wall clock (within scheduling slack on a busy box)
+    assert stopped.stamp - moving.stamp == pytest.approx(1.5, abs=0.5)
+
+
+def test_autopilot_records_a_route_and_exits_when_done(router, spawn):
+    proc = start_sim(spawn, router, "--autopilot", "--autopilot-noise", "1", "--route", "random:1",
+                     "--exit-on-done", "--width", "160", "--height", "120")
+    with Node("test", router.args(), handle_signals=False) as node:
+        truths = node.subscribe(keys.SIM_TRUTH)
+        episodes = node.subscribe(keys.SIM_EPISODE)
+        seen = [first(truths, proc).msg]
+        while proc.alive() or truths.pending():
+            got = truths.recv(timeout=0.5)
+            if got:
+                seen.append(got.msg)
+        kinds = [e.msg.kind for e in iter(episodes.take, None)]
+    assert proc.wait(5) == 0, proc.output()[-2000:]
+    assert seen[-1].route_done
+    leaves = [e for t in seen for e in t.events if e.kind == "leave"]
+    assert {e.robot for e in leaves} == {"leader", "follower"}
+    assert not any(t.off_road or t.collision for t in seen)
+    assert "done" in kinds and "intersection" in kinds

@@ -22,9 +22,10 @@ class AutopilotConfig:
     max_speed_mps: float = 0.35
     gap_m: float = 0.5  # along the lane, follower camera to leader rear
     gap_gain: float = 1.5  # 1/s: speed per metre of gap error
-    noise: float = 0.0  # 0: none; 1: ~5 cm lateral, ~0.3 rad/s yaw wander
-    lateral_sigma_m: float = 0.05
-    yaw_sigma_radps: float = 0.3
+    noise: float = 0.0  # 0: none; 1: ~4 cm lateral, ~0.1 rad/s yaw wander
+    lateral_sigma_m: float = 0.04
+    lateral_max_m: float = 0.07  # per unit noise: the wheels stay on the road
+    yaw_sigma_radps: float = 0.1
     wander_tau_s: float = 1.5  # how slowly the wander changes
 
 
@@ -44,6 +45,8 @@ class Autopilot:
         a = math.exp(-dt / cfg.wander_tau_s)
         b = math.sqrt(1 - a * a)
         self._lateral = a * self._lateral + b * cfg.noise * cfg.lateral_sigma_m * float(self.rng.standard_normal())
+        limit = cfg.noise * cfg.lateral_max_m
+        self._lateral = min(max(self._lateral, -limit), limit)
         self._yaw = a * self._yaw + b * cfg.noise * cfg.yaw_sigma_radps * float(self.rng.standard_normal())
 
     def command(self, xy: np.ndarray, heading: float, leader_s: float, dt: float,

@@ -34,7 +34,7 @@ marker:
   centre_height_m: 0.07      # above the floor, on the leader's rear face
 autopilot:
   enabled: false             # the follower drives itself from ground truth and ignores Commands
-  noise: 0.0                 # 0: none; 1: ~5 cm lateral, ~0.3 rad/s yaw wander
+  noise: 0.0                 # 0: none; 1: ~4 cm lateral (at most 7 cm), ~0.1 rad/s yaw wander
   gap_m: 0.5
   max_speed_mps: 0.35
   lookahead_m: 0.25

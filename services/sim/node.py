@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--marker-size", type=float, help="marker black square side (m)")
     p.add_argument("--autopilot", action="store_true", default=None,
                    help="the follower drives the route itself from ground truth and ignores Commands")
-    p.add_argument("--autopilot-noise", type=float, help="wander scale: 0 none, 1 ~5 cm / 0.3 rad/s")
+    p.add_argument("--autopilot-noise", type=float, help="wander scale: 0 none, 1 ~4 cm / 0.1 rad/s")
     p.add_argument("-v", "--verbose", action="store_true")
     add_param_args(p)
     add_bus_args(p)
