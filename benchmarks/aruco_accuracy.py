@@ -179,7 +179,9 @@ def plot(rows: list[Row], path: Path) -> None:
         ax.plot(centres, medians, color="tab:red", marker="o", label="median per 10 cm")
         ax.axhline(goal, color="gray", linestyle="--", label="goal (median, ≤ 1 m)")
         ax.set_ylabel(label)
-        ax.set_yscale("symlog", linthresh=goal)
+        # Linear, cut at the 95th percentile: the few flipped yaws would squash the rest.
+        top = max(3 * goal, float(np.percentile(err, 95)) * 1.2) if len(err) else 3 * goal
+        ax.set_ylim(0, top)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper left", fontsize=8)
     visible = [r for r in rows if r.visible]

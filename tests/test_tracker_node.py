@@ -60,6 +60,7 @@ def exchange(node, cam_pub, img_pub, targets, frames: dict[int, np.ndarray], tim
 def test_two_named_trackers_answer_every_frame_with_its_seq(router, spawn):
     marker = render_marker(CAMERA, 0.4, 0.1, 0.0, marker_id=3, drop_m=0.03)
     blank = np.full((CAMERA.height, CAMERA.width, 3), 120, np.uint8)
+    # Two ArUco trackers side by side under different names, as the planner's hot swap runs them.
     procs = [start_tracker(spawn, router, "front", "--marker-id", "3"),
              start_tracker(spawn, router, "spare", "--marker-id", "3", "--marker-size", "0.10")]
     with Node("test", router.args(), handle_signals=False) as node:
@@ -81,3 +82,26 @@ def test_two_named_trackers_answer_every_frame_with_its_seq(router, spawn):
     # Nothing to see is still an answer, so the planner can tell it from a dead tracker.
     nothing = got.get(("front", 8))
     assert nothing is not None and not nothing.found and nothing.distance_bin == -1
+
+
+def test_a_real_sim_frame_through_the_service(router, spawn):
+    from tests.test_aruco_sim_frames import load
+
+    bgr, info, truth = load("mid_straight")
+    proc = start_tracker(spawn, router, "aruco")
+    with Node("test", router.args(), handle_signals=False) as node:
+        targets = node.subscribe(keys.TRACKER_TARGET, key_expr=keys.TRACKER_TARGET.key(tracker="aruco"))
+        info_pub = node.publisher(keys.CAMERA_INFO)
+        img_pub = node.publisher(keys.CAMERA_IMAGE)
+        wait_alive(node, ["aruco"], [proc])
+        got = None
+        deadline = time.monotonic() + 10
+        while got is None and time.monotonic() < deadline:
+            info_pub.put(info)
+            img_pub.put(image(bgr, 1234))
+            received = targets.recv(timeout=0.5)
+            if received is not None and received.msg.seq == 1234:
+                got = received.msg
+    assert got is not None, proc.output()[-2000:]
+    assert got.found and got.distance_m == pytest.approx(truth.leader_distance_m, abs=0.02)
+    assert abs(got.bearing_rad - truth.leader_bearing_rad) < 0.01
