@@ -64,6 +64,7 @@ def evaluate(folder: Path, detector: LaneDetector, worst: int = 0) -> dict:
     counted = defaultdict(int)
     stop_hits = stop_near = false_alarms = stop_clear = 0
     off_total = off_silent = under_camera = 0
+    wrong_total = wrong_flagged = wrong_silent = 0
     dist_err = []
     errors = []
     for row in rows:
@@ -71,6 +72,11 @@ def evaluate(folder: Path, detector: LaneDetector, worst: int = 0) -> dict:
         det = detector.detect(bgr, row["camera"])
         pose = det.pose
         group = kind_group(row["tile_kind"])
+        if row.get("wrong_way"):
+            wrong_total += 1
+            wrong_flagged += pose.status == "wrong_way"
+            wrong_silent += not pose.valid
+            continue
         if not row["on_road"]:
             off_total += 1
             off_silent += not pose.valid
@@ -113,6 +119,8 @@ def evaluate(folder: Path, detector: LaneDetector, worst: int = 0) -> dict:
         stop_median_error_cm=100 * float(np.median(dist_err)) if dist_err else float("nan"),
         stop_under_camera_frames=under_camera,
         stop_false_alarm_rate=false_alarms / max(stop_clear, 1), stop_clear_frames=stop_clear,
+        wrong_way_frames=wrong_total, wrong_way_flagged=wrong_flagged / max(wrong_total, 1),
+        wrong_way_no_estimate=wrong_silent / max(wrong_total, 1),
         off_road_frames=off_total, off_road_no_estimate=off_silent / max(off_total, 1),
     )
     if worst:
@@ -135,6 +143,16 @@ def frames_per_second(folder: Path, detector: LaneDetector, seconds: float = 3.0
     return n / (time.perf_counter() - t0)
 
 
+def write_overlay(folder: Path, detector: LaneDetector, out: Path, names: list[str]) -> None:
+    from services.lane import overlay
+    rows = {r["file"]: r for r in load(folder)}
+    tiles = []
+    for name in names:
+        bgr = cv2.imread(str(folder / name))
+        tiles.append(overlay.draw(bgr, detector.detect(bgr, rows[name]["camera"]), rows[name]["camera"], detector.p))
+    cv2.imwrite(str(out), np.hstack(tiles), [cv2.IMWRITE_JPEG_QUALITY, 85])
+
+
 def markdown(r: dict, fps: float) -> str:
     goal = lambda ok: "yes" if ok else "**no**"  # noqa: E731
     lines = [
@@ -150,7 +168,10 @@ def markdown(r: dict, fps: float) -> str:
     for g, k in r["by_kind"].items():
         lines.append(f"| {g} | {k['frames']} | {k['no_estimate']} | {k['median_lateral_cm']:.2f} cm | "
                      f"{k['p90_lateral_cm']:.2f} cm | {k['median_heading_deg']:.2f}° |")
-    lines.append(f"\nOff-road frames ({r['off_road_frames']}) given no estimate: {100 * r['off_road_no_estimate']:.0f} %. "
+    lines.append(f"\nFacing against the lane ({r['wrong_way_frames']} frames): status wrong_way in "
+                 f"{100 * r['wrong_way_flagged']:.0f} %, no pose given in {100 * r['wrong_way_no_estimate']:.0f} %. "
+                 f"On-road frames with no estimate: {100 * r['no_estimate_on_road']:.0f} %.")
+    lines.append(f"Off-road frames ({r['off_road_frames']}) given no estimate: {100 * r['off_road_no_estimate']:.0f} %. "
                  f"Median stop-line distance error when detected: {r['stop_median_error_cm']:.1f} cm. "
                  f"Frames with the stop line already under the camera (not counted): {r['stop_under_camera_frames']}.")
     return "\n".join(lines)
@@ -162,9 +183,14 @@ def main(argv=None) -> int:
     parser.add_argument("--markdown", action="store_true", help="print the docs/lane.md table")
     parser.add_argument("--worst", type=int, default=0, help="list the N worst frames")
     parser.add_argument("--no-speed", action="store_true")
+    parser.add_argument("--overlay", nargs="+", metavar=("OUT", "FRAME"),
+                        help="write the debug overlays of FRAME files (side by side) to OUT and exit")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     detector = LaneDetector()
+    if args.overlay:
+        write_overlay(args.folder, detector, Path(args.overlay[0]), args.overlay[1:])
+        return 0
     r = evaluate(args.folder, detector, args.worst)
     fps = float("nan") if args.no_speed else frames_per_second(args.folder, detector)
     if args.markdown:

@@ -55,10 +55,10 @@ def draw(bgr: np.ndarray, det: Detection, camera: Camera, params: dict) -> np.nd
     pose = det.pose
     if pose.valid:
         lane = params["lane"]
-        for off, colour in ((lane["yellow_m"], YELLOW), (0.0, FIT), (lane["white_inner_m"], WHITE)):
+        for off in (lane["yellow_m"], 0.0, lane["white_inner_m"]):  # fitted markings and lane centre
             px = camera.to_image(_lane_curve(pose, off, params))
             if len(px) > 1:
-                cv2.polylines(img, [np.round(px).astype(np.int32)], False, FIT if off else colour, 1, cv2.LINE_AA)
+                cv2.polylines(img, [np.round(px).astype(np.int32)], False, FIT, 1, cv2.LINE_AA)
     text = f"{pose.status}  e={100 * pose.lateral_m:+.1f}cm  phi={math.degrees(pose.heading_rad):+.1f}deg  conf={pose.confidence:.2f}"
     if det.stop_line is not None:
         text += f"  stop={det.stop_line.distance_m:.2f}m ({det.stop_line.length_px:.0f}px)"
