@@ -48,7 +48,8 @@ class ArucoEstimator:
     def __init__(self, marker_id: int = 0, marker_size_m: float = 0.05, *, dictionary: str = "DICT_4X4_50",
                  detector: Optional[dict] = None, roi_margin: float = 1.5, roi_min_px: int = 48,
                  continuity_s: float = 0.5, confidence_side_px: float = 30.0,
-                 confidence_error_px: float = 1.0, edge_refine: bool = True, disambiguation: pose.Disambiguation = pose.Disambiguation()):
+                 confidence_error_px: float = 1.0, edge_refine: bool = True, upright: bool = True,
+                 disambiguation: pose.Disambiguation = pose.Disambiguation()):
         if dictionary not in DICTIONARIES:
             raise ValueError(f"dictionary {dictionary!r} unknown; known: {', '.join(DICTIONARIES)}")
         if marker_size_m <= 0:
@@ -65,6 +66,7 @@ class ArucoEstimator:
         self.confidence_error_px = confidence_error_px
         self.disambiguation = disambiguation
         self.edge_refine = edge_refine
+        self.upright = upright
         self._track: Optional[_Track] = None
         self.windowed_hits = 0  # frames answered from the window alone (diagnostics, benchmarks)
 
@@ -125,6 +127,12 @@ class ArucoEstimator:
         if self.edge_refine:
             corners = refine_corners(gray, corners)
         candidates = pose.solve_candidates(corners, self.marker_size_m, camera.K, camera.D, camera.pitch_rad)
+        if self.upright and camera.D is None:
+            # Hold the marker upright (see pose.refine_upright); each IPPE solution seeds one fit.
+            fitted = [pose.refine_upright(c, corners, self.marker_size_m, camera.K, camera.pitch_rad)
+                      for c in candidates]
+            fitted = sorted((f for f in fitted if f is not None), key=lambda c: c.reprojection_error_px)
+            candidates = fitted or candidates
         if not candidates:
             return Estimate(found=False)
         previous = self._track.yaw_rad if self._track is not None else None

@@ -23,6 +23,9 @@ aruco:
   # Refine OpenCV's corners from the marker's four outer edges (services/tracker/edges.py):
   # removes cornerSubPix's inward pull of ~0.3 px, which made distances long.
   edge_refine: true
+  # Re-fit each IPPE solution with the marker held upright (flat ground, vertical
+  # mount): yaw and position only. Halves the yaw error beyond 0.5 m. Needs D empty.
+  upright: true
   # The second IPPE solution is out when its squared residual exceeds the
   # best's by clear_chi2 * corner_noise_px^2 (see pose.Disambiguation);
   # otherwise continuity with the last yaw decides.

@@ -148,3 +148,61 @@ def choose(candidates: Sequence[Candidate], previous_yaw: Optional[float],
     else:
         pick = min(candidates[:2], key=lambda c: abs(c.yaw_rad))
     return pick, True
+
+
+def upright_rotation_level(yaw_rad: float) -> np.ndarray:
+    """Marker-to-level rotation of an upright rear marker on a leader with this yaw.
+
+    Columns: the marker's x (leader's right), y (up) and z (out of the rear face).
+    """
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, 0.0, s], [0.0, -1.0, 0.0], [s, 0.0, -c]])
+
+
+def _project_upright(params: np.ndarray, object_points: np.ndarray, K: np.ndarray,
+                     camera_from_level: np.ndarray) -> np.ndarray:
+    """(n, 4) parameter sets (yaw, tx, ty, tz) -> (n, 4, 2) pixels, no distortion."""
+    c, s = np.cos(params[:, 0]), np.sin(params[:, 0])
+    # Rows of upright_rotation_level for every yaw at once: (n, 3, 3).
+    R_level = np.zeros((len(params), 3, 3))
+    R_level[:, 0, 0], R_level[:, 0, 2] = c, s
+    R_level[:, 1, 1] = -1.0
+    R_level[:, 2, 0], R_level[:, 2, 2] = s, -c
+    R = camera_from_level[None] @ R_level
+    points = np.einsum("nij,kj->nki", R, object_points) + params[:, None, 1:]
+    uv = points[..., :2] / points[..., 2:3]
+    return uv * np.array([K[0, 0], K[1, 1]]) + np.array([K[0, 2], K[1, 2]])
+
+
+def refine_upright(candidate: Candidate, corners_px: np.ndarray, size_m: float, K: np.ndarray,
+                   pitch_rad: float, iterations: int = 6) -> Optional[Candidate]:
+    """The candidate re-fitted with the marker held upright: 4 unknowns (yaw and
+    position) instead of 6.
+
+    The leader drives on flat ground and the marker is mounted vertically, so
+    its roll and pitch are known. A free IPPE fit spends the corners' noise on
+    those two angles as well and its yaw suffers; with them fixed the yaw noise
+    roughly halves beyond half a metre. Gauss-Newton with a numeric Jacobian,
+    started from the IPPE pose; distortion-free projection (the sim's camera).
+    """
+    object_points = marker_object_points(size_m)
+    camera_from_level = level_from_camera(pitch_rad).T
+    target = np.asarray(corners_px, dtype=np.float64).reshape(4, 2)
+    p = np.array([candidate.yaw_rad, *candidate.t], dtype=np.float64)
+    steps = np.diag([1e-5, 1e-6, 1e-6, 1e-6])
+    for _ in range(iterations):
+        batch = np.vstack([p, p + steps])  # (5, 4): the point and one nudge per unknown
+        projected = _project_upright(batch, object_points, K, camera_from_level)
+        residual = (projected[0] - target).ravel()
+        J = ((projected[1:] - projected[0]).reshape(4, 8) / np.diag(steps)[:, None]).T  # (8, 4)
+        delta = np.linalg.lstsq(J, -residual, rcond=None)[0]
+        p = p + delta
+        if np.abs(delta).max() < 1e-9:
+            break
+    if not np.all(np.isfinite(p)) or p[3] <= 0:
+        return None
+    residual = _project_upright(p[None], object_points, K, camera_from_level)[0] - target
+    error = float(np.sqrt(np.mean(residual ** 2)))
+    R = camera_from_level @ upright_rotation_level(p[0])
+    distance, bearing, yaw = to_follower_frame(R, p[1:], pitch_rad)
+    return Candidate(R, p[1:].copy(), error, distance, bearing, yaw)
