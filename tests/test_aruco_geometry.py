@@ -115,3 +115,11 @@ def test_another_id_is_not_our_leader():
     image = render_marker(CAMERA, 0.4, 0.0, 0.1, marker_id=7, drop_m=0.03)
     assert not ArucoEstimator(marker_id=0, marker_size_m=SIZE).estimate(image, CAMERA, 0.0).found
     assert ArucoEstimator(marker_id=7, marker_size_m=SIZE).estimate(image, CAMERA, 0.0).found
+
+
+def test_the_upright_refit_recovers_an_exact_pose():
+    exact = project(0.8, 0.1, -0.3)
+    cands = pose.solve_candidates(exact, SIZE, CAMERA.K, None, CAMERA.pitch_rad)
+    fitted = pose.refine_upright(cands[0], exact, SIZE, CAMERA.K, CAMERA.pitch_rad)
+    assert (fitted.distance_m, fitted.bearing_rad, fitted.yaw_rad) == pytest.approx((0.8, 0.1, -0.3), abs=1e-6)
+    assert fitted.reprojection_error_px < 1e-6
