@@ -1,0 +1,59 @@
+"""The sim's pure core (routes, leader, camera model, marker, ground truth),
+checked in the sim's own environment without the bus.
+
+pytest runs in the main environment, so each check runs tests/sim_checks.py
+under .venv-sim's interpreter and judges the JSON it prints.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from tests.procs import SIM_PYTHON
+
+REPO = Path(__file__).resolve().parent.parent
+CHECKS = REPO / "tests" / "sim_checks.py"
+
+def run_check(name: str, *args, timeout: float = 120.0) -> dict:
+    proc = subprocess.run([SIM_PYTHON, str(CHECKS), name, *map(str, args)], cwd=REPO,
+                          capture_output=True, text=True, timeout=timeout, env={"PYTHONPATH": str(REPO),
+                                                                                "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.sim
+@pytest.mark.parametrize("map_name,seed", [("ETH_small_intersect", 1), ("ETH_large_intersect", 2)])
+def test_leader_completes_a_route_through_at_least_4_intersections(map_name, seed):
+    r = run_check("route", map_name, seed)
+    assert r["done"], r
+    assert r["intersections"] >= 4, r
+    assert r["leaves"] == r["turns"], r  # it turned where the route said
+    assert r["max_join_gap_m"] < 0.01 and r["off_road"] == 0, r
+
+
+@pytest.mark.sim
+def test_lane_offset_matches_gym_duckietown_on_plain_tiles():
+    r = run_check("lane_pose")
+    assert r["samples"] > 50 and r["worst"] < 0.01, r
+
+
+@pytest.mark.sim
+def test_leader_collision_box_moves_with_it():
+    r = run_check("collision_box")
+    assert r == dict(before=False, touching=True, truth_collision=True)
+
+
+@pytest.mark.sim
+def test_aruco_detects_the_leader_marker_when_truth_says_visible_within_1m():
+    r = run_check("aruco", 900, timeout=150)
+    assert r["visible"] >= 100, r
+    assert r["detected"] / r["visible"] >= 0.95, r
+    assert r["max_corner_error_px"] < 3.0, r  # the camera model matches the renderer
+    assert r["min_distance_m"] < 0.4 and r["max_distance_m"] > 0.6, r
+
+
