@@ -21,7 +21,7 @@ services:
   aruco:
     build: {context: ., dockerfile: docker/main.Dockerfile}
     image: duckiefollow-main
-    command: [python, -m, services.tracker, --mode, aruco]
+    command: [python, -m, services.tracker, aruco]
     environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
     depends_on: [router]
     restart: 'no'

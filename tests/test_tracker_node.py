@@ -25,7 +25,7 @@ def image(bgr: np.ndarray, seq: int) -> schema.Image:
 
 
 def start_tracker(spawn, router, name: str, *extra: str):
-    return spawn([MAIN_PYTHON, "-m", "services.tracker", "--mode", "aruco", "--name", name, *extra],
+    return spawn([MAIN_PYTHON, "-m", "services.tracker", "aruco", "--name", name, *extra],
                  f"tracker-{name}", router.env)
 
 

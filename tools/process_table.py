@@ -29,7 +29,7 @@ PROCESSES: tuple[Process, ...] = (
     Process("sim", "services.sim", env="sim", image="sim",
             doc="gym-duckietown follower camera, scripted leader with an ArUco marker, ground truth"),
     Process("lane", "services.lane", doc="yellow/white/red line detection and lane pose"),
-    Process("aruco", "services.tracker", args=("--mode", "aruco"), doc="leader pose from its rear ArUco marker"),
+    Process("aruco", "services.tracker", args=("aruco",), doc="leader pose from its rear ArUco marker"),
     Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns"),
 )
 

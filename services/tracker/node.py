@@ -1,6 +1,6 @@
 """The tracker service: camera in, one Target per frame out, whatever the mode.
 
-    python -m services.tracker --mode aruco --name aruco --marker-id 0 --marker-size 0.05
+    python -m services.tracker aruco --name aruco --marker-id 0 --marker-size 0.05
 
 The loop is thin on purpose: ``FrameTracker`` turns messages into Targets with
 no bus (tests drive it directly), ``run`` moves messages between it and Zenoh.
@@ -73,17 +73,12 @@ class FrameTracker:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    # The process table starts us as ``--mode aruco``, but the bus helper's own
-    # ``--mode`` is Zenoh's client/peer/router. Ours wins the flag; Zenoh's mode
-    # moves to --zenoh-mode (and still reads DUCKIEFOLLOW_MODE).
-    parser = argparse.ArgumentParser(prog="python -m services.tracker", description=__doc__.split("\n")[0],
-                                     conflict_handler="resolve")
+    # The estimator is a positional word (`services.tracker aruco`) so that the
+    # bus flags stay the same in every program, --mode (Zenoh's) included.
+    parser = argparse.ArgumentParser(prog="python -m services.tracker", description=__doc__.split("\n")[0])
     add_bus_args(parser)
-    parser.add_argument("--mode", dest="tracker_mode", choices=sorted(MODES), default="aruco",
-                        help="which estimator")
-    parser.add_argument("--zenoh-mode", dest="mode", choices=("client", "peer", "router"),
-                        default=os.environ.get("DUCKIEFOLLOW_MODE", "client"),
-                        help="Zenoh mode (env DUCKIEFOLLOW_MODE; default client)")
+    parser.add_argument("tracker_mode", nargs="?", choices=sorted(MODES), default="aruco", metavar="MODE",
+                        help=f"which estimator: {', '.join(sorted(MODES))} (default aruco)")
     parser.add_argument("--name", default=None,
                         help="tracker name in keys and liveliness (default: the mode); two trackers need two names")
     parser.add_argument("--marker-id", type=int, default=None, help="ArUco id to follow (aruco.marker_id)")
