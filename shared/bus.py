@@ -143,7 +143,7 @@ class Subscription:
             stats.malformed += 1
             if err.kind not in stats.fault_kinds:
                 stats.fault_kinds.add(err.kind)
-                self.node.log.warning("dropped malformed message: %s (further ones of this kind are only counted)", err)
+                self.node.log.warning("dropped malformed message: %s (further ones of this kind are only counted)", str(err))
             return
         with self.node._cond:
             if len(self._queue) == self._queue.maxlen:
@@ -342,12 +342,15 @@ class Node:
                 request = schema.decode(payload, request_type, key_expr)
                 reply = handler(request)
             except schema.SchemaError as err:
-                self.log.warning("bad request on %s: %s", key_expr, err)
+                self.log.warning("bad request on %s: %s", key_expr, str(err))
                 reply = error_reply(str(err))
             except Exception as err:  # a handler bug must not take the node down
                 self.log.exception("request on %s failed", key_expr)
                 reply = error_reply(f"{type(err).__name__}: {err}")
             query.reply(key_expr, schema.encode(reply))
+            # Finalise now: the query only completes for the asker when this
+            # object is dropped, and a logged traceback can keep it alive.
+            query.drop()
 
         q = self.session.declare_queryable(key_expr, _cb)
         self._declared.append(q)
