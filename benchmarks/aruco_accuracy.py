@@ -28,7 +28,7 @@ import numpy as np
 
 from services.tracker.aruco import ArucoEstimator
 from services.tracker.estimator import CameraModel
-from services.tracker.frames import to_bgr
+from shared.images import to_bgr
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
 from shared.recording import frames_with_truth

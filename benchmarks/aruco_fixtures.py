@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import msgspec
 
-from services.tracker.frames import to_bgr
+from shared.images import to_bgr
 from shared.recording import frames_with_truth
 
 # (name, distance m, |yaw| deg): near and far, leader straight ahead and turning.

@@ -365,6 +365,36 @@ class Node:
         raise TimeoutError(f"no reply on {key_expr} within {timeout} s (is the service running?)")
 
 
+def serve_camera(node: Node, on_info: Callable[[schema.CameraInfo], None],
+                 on_image: Callable[[schema.Image], schema.Message], out: "TypedPublisher") -> None:
+    """The loop of every camera consumer: each frame in (latest only), one message out.
+
+    CameraInfo already waiting when a frame comes is applied first, so a frame
+    never runs ahead of its camera model. A fault in ``on_image`` is logged
+    (once per kind) and that frame gets no answer; the loop keeps going.
+    """
+    infos = node.subscribe(keys.CAMERA_INFO)
+    node.subscribe(keys.CAMERA_IMAGE)
+    faults: set[str] = set()
+    for event in node.events(timeout=0.5):
+        if event is None:
+            continue
+        if event.topic is keys.CAMERA_INFO:
+            on_info(event.msg)
+        elif event.topic is keys.CAMERA_IMAGE:
+            while infos.pending():
+                on_info(infos.take().msg)
+            try:
+                result = on_image(event.msg)
+            except Exception as err:  # an algorithm bug must not take the service down
+                kind = f"{type(err).__name__}: {err}"[:120]
+                if kind not in faults:
+                    faults.add(kind)
+                    node.log.exception("frame %d failed (further faults of this kind are only dropped)", event.msg.seq)
+                continue
+            out.put(result)
+
+
 class TypedPublisher:
     def __init__(self, node: Node, topic: keys.Topic, key: str, zpub):
         self.node, self.topic, self.key, self._zpub = node, topic, key, zpub

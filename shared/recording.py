@@ -131,12 +131,3 @@ def frames_with_truth(path: str | Path, robot: str = keys.DEFAULT_ROBOT) -> Iter
     if info is not None:
         for seq in sorted(images):
             yield Frame(images[seq], info, truths.get(seq))
-
-
-def image_array(img: schema.Image):
-    """A bgr8 Image as an (h, w, 3) uint8 numpy array (jpeg needs OpenCV: decode it where OpenCV is)."""
-    import numpy as np
-
-    if img.encoding != "bgr8":
-        raise ValueError(f"image_array handles bgr8; this frame is {img.encoding}")
-    return np.frombuffer(img.data, dtype=np.uint8).reshape(img.height, img.width, 3)

@@ -11,9 +11,7 @@ does not decode is shown as MALFORMED with the reason; tap never crashes on it.
 from __future__ import annotations
 
 import argparse
-import base64
 import json
-import sys
 import threading
 import time
 from collections import defaultdict, deque

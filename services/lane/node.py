@@ -15,25 +15,12 @@ import time
 from typing import Optional
 
 import cv2
-import numpy as np
 
 from services.lane.detector import DEFAULTS, Detection, LaneDetector
 from services.lane.ground import Camera
 from shared import keys, params as params_mod, schema
-from shared.bus import Node, add_bus_args, setup_logging
-
-
-class FrameError(ValueError):
-    pass
-
-
-def to_bgr(image: schema.Image) -> np.ndarray:
-    if image.encoding == "bgr8":
-        return np.frombuffer(image.data, np.uint8).reshape(image.height, image.width, 3)
-    bgr = cv2.imdecode(np.frombuffer(image.data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None or bgr.shape[:2] != (image.height, image.width):
-        raise FrameError(f"jpeg frame {image.seq} does not decode to {image.width}x{image.height}")
-    return bgr
+from shared.bus import Node, add_bus_args, serve_camera, setup_logging
+from shared.images import FrameError, to_bgr
 
 
 def to_estimate(det: Detection, image: schema.Image, ms: float) -> schema.LaneEstimate:
@@ -83,20 +70,9 @@ class FrameLane:
 
 
 def run(node: Node, lane: FrameLane) -> None:
-    images = node.subscribe(keys.CAMERA_IMAGE)
-    infos = node.subscribe(keys.CAMERA_INFO)
     out = node.publisher(keys.LANE)
-    node.log.info("lane detector up: %s -> %s", images.key_expr, out.key)
-    for got in node.events(timeout=0.5):
-        if got is None:
-            continue
-        if got.topic is keys.CAMERA_INFO:
-            lane.on_camera_info(got.msg)
-        elif got.topic is keys.CAMERA_IMAGE:
-            # Apply any CameraInfo that came with it first, so the frame uses it.
-            while infos.pending():
-                lane.on_camera_info(infos.take().msg)
-            out.put(lane.on_image(got.msg))
+    node.log.info("lane detector up: %s -> %s", keys.CAMERA_IMAGE.key(node.robot), out.key)
+    serve_camera(node, lane.on_camera_info, lane.on_image, out)
 
 
 def main(argv=None) -> int:

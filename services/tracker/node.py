@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import time
 from pathlib import Path
 from typing import Optional
@@ -21,9 +20,9 @@ from typing import Optional
 import cv2
 
 from services.tracker.estimator import MODES, CameraModel, Estimator
-from services.tracker.frames import FrameError, to_bgr
+from shared.images import FrameError, to_bgr
 from shared import keys, params as params_mod, schema
-from shared.bus import Node, add_bus_args, setup_logging
+from shared.bus import Node, add_bus_args, serve_camera, setup_logging
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
 
@@ -107,21 +106,9 @@ def run(args: argparse.Namespace) -> int:
     cv2.setNumThreads(int(params.get("threads", 1)))
     tracker = FrameTracker(name, make_estimator(mode, params, args.marker_id, args.marker_size), log)
     with Node(f"tracker/{name}", args) as node:
-        infos = node.subscribe(keys.CAMERA_INFO)
-        images = node.subscribe(keys.CAMERA_IMAGE)
         targets = node.publisher(keys.TRACKER_TARGET, tracker=name)
         log.info("mode %s publishing on %s", mode, targets.key)
-        for event in node.events(timeout=0.5):
-            if event is None:
-                continue
-            if event.topic is keys.CAMERA_INFO:
-                tracker.on_camera_info(event.msg)
-            elif event.topic is keys.CAMERA_IMAGE:
-                # CameraInfo is subscribed first, so a frame never jumps ahead of
-                # the info that was already waiting.
-                while infos.pending():
-                    tracker.on_camera_info(infos.take().msg)
-                targets.put(tracker.on_image(event.msg))
+        serve_camera(node, tracker.on_camera_info, tracker.on_image, targets)
         log.info("stopped after %d targets", targets.sent)
     return 0
 
