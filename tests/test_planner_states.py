@@ -113,6 +113,8 @@ def cause(rig: Rig, event: str) -> None:
     if event == sm.EV_INPUTS_STALE:
         rig.tracker_on = False
     elif event == sm.EV_LANE_LOST:
+        # With the leader in view its trail steers us through a lane gap; lost means nothing to steer by.
+        rig.p.p["trail"]["enabled"] = False
         rig.lane_valid = False
     elif event == sm.EV_LEADER_TOO_CLOSE:
         rig.tracker_on = True

@@ -15,8 +15,9 @@ from typing import Iterable, Optional
 from services.planner import state_machine as sm
 from services.planner.control import GapController, LaneController, RateLimiter, clamp
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
-from services.planner.odometry import Odometry
+from services.planner.odometry import Actuator, Odometry
 from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
+from services.planner.trail import LeaderTrail
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, Path, PurePursuit, plan_through
 from services.planner.odometry import Pose
 from shared import schema
@@ -61,7 +62,10 @@ class Planner:
             edge_bearing_rad=math.radians(mp["edge_bearing_deg"]),
         )
         self.fsm = sm.StateMachine()
-        self.odom = Odometry()
+        rp = params["robot"]
+        self.odom = Odometry(Actuator(rp["delay_s"], rp["tau_v_s"], rp["tau_w_s"]))
+        tp = params["trail"]
+        self.trail = LeaderTrail(params["intersection"]["camera_forward_m"], tp["spacing_m"], tp["max_age_s"])
         self.leader: Optional[Leader] = None
         self.stop_line: Optional[StopLine] = None
         self.path: Optional[PurePursuit] = None
@@ -121,6 +125,14 @@ class Planner:
         if self.leader is not None:
             self._last_leader_seen = now
             self.detector.observe_leader(now, pose, self.leader.distance_m, self.leader.bearing_rad, self.leader.yaw_rad)
+            if self.leader.seen_at >= now:  # measured this frame, not the filter coasting
+                self.trail.add(now, pose, self.leader.distance_m, self.leader.bearing_rad, self.leader.yaw_rad)
+        if self.leader is None or now - self.leader.seen_at > self.p["trail"]["extend_after_s"]:
+            tp, ip = self.p["trail"], self.p["intersection"]
+            self.trail.extend_through_bend(now, {"LEFT": ip["tile_m"] / 2 + ip["lane_offset_m"],
+                                                 "RIGHT": ip["tile_m"] / 2 - ip["lane_offset_m"]},
+                                           math.radians(tp["bend_min_deg"]), tp["bend_run_out_m"])
+        self.trail.prune(now, pose)
         self._observe_lane(lane, pose, now)
         self.detector.update(now)
 
@@ -143,7 +155,7 @@ class Planner:
     # --- perception bookkeeping -------------------------------------------------
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
-        if lane.valid or self.fsm.state in sm.MANOEUVRES or self.path is not None:
+        if lane.valid or self.fsm.state in sm.MANOEUVRES or self.path is not None or self._trail_guides(pose):
             # Inside an intersection the path needs no lane; the clock starts again on the exit road.
             self._lane_invalid_since = None
         elif self._lane_invalid_since is None:
@@ -155,12 +167,20 @@ class Planner:
         remaining = lane.stop_line_distance_m + ip["camera_forward_m"]
         sl = self.stop_line
         same = sl is not None and abs(self._remaining(sl) - remaining) < 0.15
+        if sl is not None and not same and sl.sightings >= ip["min_sightings"] and self._remaining(sl) > -0.3:
+            # A confirmed line is counted down by odometry; a red line elsewhere (a cross street's,
+            # seen as we near ours) must not restart the count and make us miss ours.
+            return
         self.stop_line = StopLine(remaining, self.odom.distance, sl.sightings + 1 if same else 1)
         if self.stop_line.sightings >= ip["min_sightings"]:
             heading = lane.heading_rad if lane.valid else 0.0
             offset = lane.lateral_offset_m if lane.valid else 0.0
             self.detector.observe_stop_line(pose, remaining, heading, offset,
-                                            same_as_last=self.stop_line.sightings > ip["min_sightings"])
+                                            same_as_last=self.stop_line.sightings > ip["min_sightings"], t=now)
+
+    def _trail_guides(self, pose: Pose) -> bool:
+        """The leader's trail reaches far enough ahead to steer by."""
+        return self.p["trail"]["enabled"] and self.trail.target(pose, self.p["trail"]["lookahead_m"]) is not None
 
     def _remaining(self, sl: StopLine) -> float:
         return sl.remaining_m - (self.odom.distance - sl.at_distance)
@@ -274,7 +294,7 @@ class Planner:
         if state == sm.STOPPED:
             self.speed.reset()
             return 0.0, 0.0
-        own_v = self._last_cmd[0]
+        own_v = self.odom.speed
         if self.leader is not None:
             v_target = self.gap_ctl.speed(self.leader.distance_m, self.leader.distance_rate_mps, own_v)
         else:
@@ -290,12 +310,22 @@ class Planner:
             kappa = self.path.curvature(pose)
             omega = clamp(v * kappa, -self.p["lane"]["omega_max"], self.p["lane"]["omega_max"])
             return v, omega
-        if lane.valid:
+        kappa = self._trail_curvature(pose) if self.p["trail"]["enabled"] else None
+        if kappa is not None:
+            # The leader's trail is the lane where it counts (curves); the PID only keeps its state warm.
+            omega = v * kappa
+            self.lane_ctl.reset()
+        elif lane.valid:
             omega = self.lane_ctl.update(lane.lateral_offset_m, lane.heading_rad, v, dt)
         else:
             # No estimate this frame: hold the last yaw rate briefly (a dashed line's gap), decaying.
             omega = self._last_cmd[1] * 0.8
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
+
+    def _trail_curvature(self, pose: Pose) -> Optional[float]:
+        """Pure pursuit on the trail from where we will be once the commands in flight have acted."""
+        ahead = self.odom.predict(self.p["robot"]["delay_s"])
+        return self.trail.curvature(ahead, self.p["trail"]["lookahead_m"])
 
     # --- state out --------------------------------------------------------------
 

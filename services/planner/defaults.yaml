@@ -78,3 +78,19 @@ manoeuvre:
 node:
   sync_wait_s: 0.05           # wait this long (wall) for alive trackers to answer the lane's frame
   state_hz: 1.0               # PlannerState is published on change and at this rate
+
+robot:
+  # The robot's response to a command, for dead reckoning (measured on the sim's DB18 model:
+  # services/sim/kinematics.py). All zero: the command is taken as done at once.
+  delay_s: 0.15               # dead time before a command acts
+  tau_v_s: 0.20               # first-order lag of the forward speed
+  tau_w_s: 0.25               # ... and of the yaw rate
+
+trail:
+  enabled: true               # steer along the leader's trail where it reaches far enough ahead
+  lookahead_m: 0.25           # pure-pursuit look-ahead on the trail (from the axle, after the dead time)
+  spacing_m: 0.01             # trail points closer than this to the last one are not kept
+  max_age_s: 8.0              # older points are not trusted (dead reckoning drifts)
+  extend_after_s: 0.1         # leader unseen this long part-way round a bend: finish the bend for it
+  bend_min_deg: 20.0          # heading change along the trail that means "in a bend"
+  bend_run_out_m: 0.3         # straight after the completed bend

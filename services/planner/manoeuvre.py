@@ -71,6 +71,7 @@ class _Intersection:
     y: float
     road_heading: float
     decided: Optional[str] = None
+    seen_t: Optional[float] = None  # frame time of the latest sighting
     entered_at: Optional[float] = None  # frame time the leader was first seen past the line
     popped: bool = False
 
@@ -79,12 +80,13 @@ class ManoeuvreDetector:
     def __init__(self, queue: ActionQueue, turn_rad: float = math.radians(40), straight_rad: float = math.radians(20),
                  lost_turn_rad: float = math.radians(20), straight_m: float = 0.25, window: int = 5,
                  min_samples: int = 3, history_s: float = 3.0, lost_s: float = 0.3, same_line_m: float = 0.25,
-                 edge_bearing_rad: float = math.radians(20)):
+                 edge_bearing_rad: float = math.radians(20), same_line_s: float = 10.0):
         self.queue = queue
         self.turn_rad, self.straight_rad, self.lost_turn_rad = turn_rad, straight_rad, lost_turn_rad
         self.straight_m, self.window, self.min_samples = straight_m, window, min_samples
         self.history_s, self.lost_s, self.same_line_m = history_s, lost_s, same_line_m
         self.edge_bearing_rad = edge_bearing_rad
+        self.same_line_s = same_line_s
         self._samples: collections.deque[_Sample] = collections.deque()
         self._lines: list[_Intersection] = []
         self.decisions: list[str] = []  # every decision, in order (for logs and tests)
@@ -92,7 +94,7 @@ class ManoeuvreDetector:
     # --- inputs ------------------------------------------------------------
 
     def observe_stop_line(self, pose: Pose, distance_ahead_m: float, lane_heading_rad: float,
-                          lateral_offset_m: float, same_as_last: bool = False) -> None:
+                          lateral_offset_m: float, same_as_last: bool = False, t: Optional[float] = None) -> None:
         """A stop line ``distance_ahead_m`` ahead of the axle, seen from ``pose``.
 
         ``same_as_last``: the caller's countdown says this is the line it saw
@@ -107,12 +109,16 @@ class ManoeuvreDetector:
         open_lines = [line for line in self._lines if not line.popped]
         if same_as_last and open_lines:
             line = open_lines[-1]
-            line.x, line.y, line.road_heading = x, y, road
+            line.x, line.y, line.road_heading, line.seen_t = x, y, road, t
             return
         for line in self._lines:
-            if math.hypot(line.x - x, line.y - y) <= self.same_line_m:
-                return  # one we know (perhaps one already passed)
-        self._lines.append(_Intersection(x, y, road))
+            # One we know (perhaps one just passed). Odometry is good enough that a loop brings us back
+            # to the same place: a line passed long ago is a new visit, not the same sighting.
+            recent = t is None or line.seen_t is None or t - line.seen_t <= self.same_line_s
+            if recent and math.hypot(line.x - x, line.y - y) <= self.same_line_m:
+                line.seen_t = t if t is not None else line.seen_t
+                return
+        self._lines.append(_Intersection(x, y, road, seen_t=t))
         del self._lines[:-6]
 
     def observe_leader(self, t: float, pose: Pose, distance_m: float, bearing_rad: float, yaw_rad: float) -> None:

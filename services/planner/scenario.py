@@ -18,13 +18,14 @@ import random
 from dataclasses import dataclass, field
 from typing import Optional
 
-from services.planner.odometry import Odometry, Pose, wrap
+from services.planner.odometry import Actuator, Odometry, Pose, wrap
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
 from shared import schema
 
 TILE = 0.585
 LANE_OFFSET = 0.117
 CAMERA_FORWARD = 0.066
+ROBOT_RESPONSE = (0.15, 0.20, 0.25)  # dead time, speed and yaw-rate lags (s): gym-duckietown DB18
 MARKER_BEHIND = 0.09  # leader's rear marker behind its axle
 FRAME_DT = 1.0 / 30.0
 
@@ -125,7 +126,9 @@ class World:
         self.t = 0.0
         self.seq = 0
         self.s_leader = gap_m + CAMERA_FORWARD + MARKER_BEHIND
-        self.follower = Odometry()  # world pose of the follower (starts at s=0 on the lane centre)
+        # World pose of the follower (starts at s=0 on the lane centre). Its wheels respond like the
+        # sim's DB18 model (dead time, then a lag), so the planner meets the same robot here as there.
+        self.follower = Odometry(Actuator(*ROBOT_RESPONSE))
         self._f_index = 0
         self.collided = False
         self.follower_turns: list[str] = []

@@ -98,7 +98,8 @@ TABLE: tuple[Transition, ...] = (
     # Safety first: from anywhere that moves (and from STOPPED, to update the reason).
     Transition(STATES, EV_INPUTS_STALE, STOPPED, "no fresh lane or tracker input for the watchdog time"),
     Transition(IN_LANE + (STOPPED,), EV_LANE_LOST, STOPPED,
-               "lane estimates say 'no estimate' for too long (intersection paths do not need the lane)"),
+               "lane estimates say 'no estimate' for too long and the leader's trail does not reach ahead "
+               "(intersection paths do not need the lane)"),
     Transition(STATES, EV_LEADER_TOO_CLOSE, STOPPED, "gap below the stop distance"),
     Transition((MOVING_IN_LANE, STOPPED), EV_LEADER_LOST, STOPPED,
                "leader not seen for too long (FOLLOWING has dropped to MOVING_IN_LANE by then); "
