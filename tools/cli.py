@@ -11,6 +11,7 @@ COMMANDS = {
     "tap": ("tools.tap", "print the messages on a key expression, or their rates"),
     "record": ("tools.record", "record messages from the bus to a file"),
     "dataset": ("tools.dataset", "record sim episodes (camera + ground truth) to files"),
+    "view": ("tools.view", "watch a running pipeline: annotated video and contact sheet"),
     "compose": ("tools.compose", "generate or check compose.yaml from the process table"),
     "keys": ("tools.keys_doc", "print the key registry as a table"),
 }

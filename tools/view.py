@@ -1,0 +1,165 @@
+"""`duckiefollow view`: watch a running pipeline as a video and a contact sheet.
+
+    duckiefollow view -o runs/demo            # until Ctrl-C or the sim's episode ends
+
+Writes `<out>.mp4` (the follower's camera with what each service made of that
+frame: the tracker's marker and gap, the lane estimate, the planner's state and
+queue, and the ground truth beside them) and `<out>.png`, a sheet of frames
+sampled along the run, for a look without a video player. It only listens: it
+never slows the pipeline (images are latest-only; a frame it could not keep up
+with is skipped).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections import OrderedDict
+from pathlib import Path
+from typing import Optional
+
+import cv2
+import numpy as np
+
+from shared import bus, keys, schema
+from shared.images import FrameError, to_bgr
+
+PANEL_H = 88
+SHEET_FRAMES = 12
+GREEN, RED, WHITE, YELLOW, CYAN = (80, 220, 80), (60, 60, 255), (255, 255, 255), (0, 220, 255), (255, 220, 0)
+
+
+class FrameJoin:
+    """Messages of one frame seq brought together; a frame is complete when the planner answered it."""
+
+    def __init__(self, keep: int = 32):
+        self.keep = keep
+        self.frames: OrderedDict[int, dict] = OrderedDict()
+        self.state: Optional[schema.PlannerState] = None  # published on change, so the latest holds
+
+    def add(self, msg: schema.Message) -> Optional[dict]:
+        if isinstance(msg, schema.PlannerState):
+            self.state = msg
+            return None
+        entry = self.frames.setdefault(msg.seq, {"targets": {}})
+        if isinstance(msg, schema.Target):
+            entry["targets"][msg.tracker] = msg
+        else:
+            entry[type(msg).__name__] = msg
+        while len(self.frames) > self.keep:
+            self.frames.popitem(last=False)
+        if isinstance(msg, schema.Command) and "Image" in entry:
+            return self.frames.pop(msg.seq)
+        return None
+
+
+def _text(img, text, org, colour=WHITE, scale=0.45):
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
+    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv2.LINE_AA)
+
+
+def render(entry: dict, state: Optional[schema.PlannerState]) -> np.ndarray:
+    image: schema.Image = entry["Image"]
+    frame = to_bgr(image).copy()
+    h, w = frame.shape[:2]
+    for target in entry["targets"].values():
+        if target.found and target.corners:
+            pts = np.round(np.array(target.corners)).astype(np.int32)
+            cv2.polylines(frame, [pts], True, GREEN, 2, cv2.LINE_AA)
+            x, y = pts[:, 0].min(), pts[:, 1].min() - 6
+            _text(frame, f"{target.tracker} {target.distance_m:.2f} m {math.degrees(target.bearing_rad):+.0f}deg", (int(x), int(y)), GREEN)
+    panel = np.zeros((PANEL_H, w, 3), np.uint8)
+    cmd: schema.Command = entry["Command"]
+    line1 = f"seq {image.seq}  t={image.stamp:6.1f}s   cmd v={cmd.linear_mps:+.2f} m/s  w={cmd.angular_radps:+.2f} rad/s"
+    _text(panel, line1, (8, 18))
+    if state is not None:
+        queue = ",".join(state.queue) or "-"
+        gap = f"{state.gap_m:.2f}" if state.gap_m is not None else "?"
+        colour = RED if state.state == "STOPPED" else CYAN
+        _text(panel, f"{state.state} {state.reason}  queue [{queue}]  tracker {state.tracker or '-'}  gap {gap} m"
+                     f"  intersections {state.intersections_done}", (8, 40), colour)
+    lane: Optional[schema.LaneEstimate] = entry.get("LaneEstimate")
+    if lane is not None:
+        stop = f"  stop line {lane.stop_line_distance_m:.2f} m" if lane.stop_line_distance_m is not None else ""
+        lane_text = (f"lane {lane.status} e={100 * lane.lateral_offset_m:+.1f} cm "
+                     f"phi={math.degrees(lane.heading_rad):+.1f}deg{stop}") if lane.valid else f"lane: {lane.status}"
+        _text(panel, lane_text, (8, 62), YELLOW)
+    truth: Optional[schema.GroundTruth] = entry.get("GroundTruth")
+    if truth is not None:
+        flags = (" COLLISION" if truth.collision else "") + (" OFF ROAD" if truth.off_road else "")
+        _text(panel, f"truth: gap {truth.leader_distance_m:.2f} m  tile {truth.tile_kind}{flags}", (8, 82),
+              RED if flags else (180, 180, 180))
+    return np.vstack([frame, panel])
+
+
+def contact_sheet(frames: list[np.ndarray], columns: int = 3, scale: float = 0.75) -> np.ndarray:
+    size = (int(frames[0].shape[1] * scale), int(frames[0].shape[0] * scale))
+    small = [cv2.resize(f, size, interpolation=cv2.INTER_AREA) for f in frames]
+    blank = np.zeros_like(small[0])
+    while len(small) % columns:
+        small.append(blank)
+    rows = [np.hstack(small[i:i + columns]) for i in range(0, len(small), columns)]
+    return np.vstack(rows)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="duckiefollow view", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-o", "--output", default="runs/view", help="output path without extension")
+    parser.add_argument("--fps", type=float, default=15.0, help="video frame rate")
+    parser.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    bus.add_bus_args(parser)
+    args = parser.parse_args(argv)
+    log = bus.setup_logging("view")
+    out = Path(args.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    join = FrameJoin()
+    writer = None
+    kept: list[np.ndarray] = []  # every 20th rendered frame, thinned to SHEET_FRAMES at the end
+    rendered = 0
+    with bus.Node("view", args) as node:
+        for topic in (keys.CAMERA_IMAGE, keys.LANE, keys.PLANNER_CMD, keys.PLANNER_STATE):
+            node.subscribe(topic)
+        node.subscribe(keys.TRACKER_TARGET, tracker="*")
+        node.subscribe(keys.SIM_TRUTH)
+        node.subscribe(keys.SIM_EPISODE)
+        started = time.monotonic()
+        for event in node.events(timeout=0.5):
+            if args.duration is not None and time.monotonic() - started > args.duration:
+                break
+            if event is None:
+                continue
+            if isinstance(event.msg, schema.EpisodeEvent):
+                if event.msg.kind == "done" and rendered:
+                    log.info("episode done: %s", event.msg.detail)
+                    break
+                continue
+            entry = join.add(event.msg)
+            if entry is None:
+                continue
+            try:
+                picture = render(entry, join.state)
+            except FrameError as err:
+                log.warning("skipped a frame: %s", err)
+                continue
+            if writer is None:
+                writer = cv2.VideoWriter(str(out.with_suffix(".mp4")), cv2.VideoWriter_fourcc(*"mp4v"), args.fps,
+                                         (picture.shape[1], picture.shape[0]))
+            writer.write(picture)
+            if rendered % 20 == 0:
+                kept.append(picture)
+            rendered += 1
+    if writer is not None:
+        writer.release()
+    if not kept:
+        log.error("no complete frame seen (is the pipeline running, with a planner answering frames?)")
+        return 1
+    step = max(1, math.ceil(len(kept) / SHEET_FRAMES))
+    cv2.imwrite(str(out.with_suffix(".png")), contact_sheet(kept[::step][:SHEET_FRAMES]))
+    log.info("wrote %s (%d frames) and %s", out.with_suffix(".mp4"), rendered, out.with_suffix(".png"))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
