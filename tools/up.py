@@ -114,6 +114,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-router", action="store_true", help="use a router that already runs at --router")
     parser.add_argument("--until", default=None, metavar="SERVICE",
                         help="stop everything when this service exits, and exit with its code (the demo uses sim)")
+    parser.add_argument("--view", default=None, metavar="PATH",
+                        help="also record what the follower saw: PATH.mp4 (annotated video) and PATH.png (contact sheet)")
     for name in names:
         parser.add_argument(f"--{name}-args", default="", metavar="ARGS",
                             help=f"extra arguments for {name}, as one quoted string")
@@ -149,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             log(f"error: the router did not open {args.router} within 10 s")
             stop_all(children, log)
             return 1
+    if args.view:
+        commands.append(("view", [sys.executable, "-m", "tools.view", "-o", args.view]))
     for i, (name, argv_) in enumerate(commands, start=1):
         log(f"starting {name}: {' '.join(argv_)}")
         children.append(Child(name, argv_, COLOURS[i % len(COLOURS)], env))
