@@ -37,6 +37,8 @@ system-packages:
 
 setup: system-packages $(VENV)/.installed $(SIM_VENV)/.installed
 
+DEMO_ARGS ?=
+
 demo: setup
 	$(VENV)/bin/duckiefollow up --until sim $(DEMO_ARGS)
 

@@ -168,7 +168,9 @@ class PlannerNode:
     def _log_progress(self, state: schema.PlannerState) -> None:
         if state.intersections_done > self.last_done:
             self.last_done = state.intersections_done
-            self.log.info("intersection %d done: %s", state.intersections_done, self.planner.turns_taken[-1])
+            gap = "-" if state.gap_m is None else f"{state.gap_m:.2f} m"
+            self.log.info("intersection %d done: %s, gap %s, state %s, queue %s", state.intersections_done,
+                          self.planner.turns_taken[-1], gap, state.state, list(state.queue) or "[]")
 
 
 def main(args, params: dict) -> int:

@@ -2,7 +2,7 @@
 # or the flags of `python -m services.sim --help`.
 map: ETH_small_intersect     # a duckietown_world map name, or a path to a map YAML
 seed: 0
-route: "random:6"            # turns at intersections: e.g. LSRL, random:N, or "" (no turns)
+route: "random:6"            # turns at intersections: e.g. LSRL, random:N, or "" (no turns); the demo's 6 leaves >= 4 after a bad start
 gap_m: 0.5                   # initial gap, follower camera to leader rear, along the lane
 start: auto                  # auto | "i,j" (a lane tile) | "x,y,theta" (planar pose, m and rad)
 free_length_m: 20.0          # route length when it has no turns
@@ -10,7 +10,11 @@ clock: lockstep              # lockstep: wait for the Command answering each fra
 lockstep_timeout_s: 1.0      # lockstep: longest wait for that Command; then the robot stops for a frame
 stale_command_s: 0.25        # realtime: a Command older than this stops the robot
 max_frames: 0                # 0: run until stopped
-exit_on_done: false          # exit once the leader has driven its whole route
+exit_on_done: true           # exit once the leader has driven its whole route and the follower caught up (the demo)
+done_grace_s: 20.0           # ... or this long (sim time) after the leader finished, whichever first
+summary:                     # the episode scorecard printed on exit (services/sim/summary.py)
+  gap_target_m: 0.45         # the planner's target gap, camera to the leader's rear marker
+  gap_band_m: 0.10
 domain_rand: false           # gym-duckietown's domain randomization (lighting, colours, camera)
 camera:
   width: 640

@@ -56,7 +56,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoding", choices=("bgr8", "jpeg"))
     p.add_argument("--max-frames", type=int, help="exit after this many frames (0: never)")
     p.add_argument("--exit-on-done", action="store_true", default=None,
-                   help="exit once the leader has driven its route")
+                   help="exit once the leader has driven its route (and the follower has caught up, or done_grace_s)")
+    p.add_argument("--no-exit-on-done", dest="exit_on_done", action="store_false",
+                   help="keep running after the route (the default exits)")
+    p.add_argument("--summary", metavar="FILE", help="write the episode summary here as JSON on exit")
     p.add_argument("--lockstep-timeout", type=float, help="longest wait for the Command answering a frame (s)")
     p.add_argument("--leader-speed", type=float, help="leader cruise speed (m/s)")
     p.add_argument("--marker-id", type=int)
@@ -76,8 +79,8 @@ def load_config(args: argparse.Namespace) -> dict:
         value = getattr(args, flag)
         if value is not None:
             sets.append(f"{param}={value!r}" if isinstance(value, str) else f"{param}={value}")
-    if args.exit_on_done:
-        sets.append("exit_on_done=true")
+    if args.exit_on_done is not None:
+        sets.append(f"exit_on_done={'true' if args.exit_on_done else 'false'}")
     if args.autopilot:
         sets.append("autopilot.enabled=true")
     return load_params(DEFAULTS, args.params, sets)
@@ -162,6 +165,7 @@ class SimService:
         self._malformed_seen = 0
         self._latest: Optional[tuple[tuple[float, float], float]] = None  # realtime: (cmd, received_at)
         self._snapshot = self._make_status()
+        self.summary_path: Optional[str] = None
         self._new_episode()
 
     # status
@@ -182,8 +186,15 @@ class SimService:
                                               map_name=st.map_name, seed=st.seed, route=st.route, detail=detail))
 
     def _new_episode(self) -> None:
+        from services.sim.summary import EpisodeSummary
+
         self._collided = self._off_road = self._done_announced = False
         self._snapshot = self._make_status()
+        sp = self.params["summary"]
+        self.summary = EpisodeSummary(gap_target_m=float(sp["gap_target_m"]), gap_band_m=float(sp["gap_band_m"]),
+                                      map_name=self._snapshot.map_name, seed=self._snapshot.seed,
+                                      route=self._snapshot.route)
+        self._done_at: Optional[float] = None
         self.infos.put(self.world.camera_info(self.seq, float(self.world.sim.timestamp)))
         self._event("reset", f"start {self.world.follower_pose()}, leader gap {self.world.episode.gap_m} m")
         log.info("episode: map %s, seed %d, route %s, %s clock", self._snapshot.map_name, self._snapshot.seed,
@@ -232,6 +243,8 @@ class SimService:
         if every > 0 and seq % every == 0 and seq > 0:
             self.infos.put(world.camera_info(seq, stamp))
         self._episode_events(truth)
+        for line in self.summary.add(truth):
+            log.info("%s", line)
         return truth
 
     def _episode_events(self, truth: schema.GroundTruth) -> None:
@@ -317,8 +330,13 @@ class SimService:
                 log.info("max frames %d reached, exiting", max_frames)
                 break
             if exit_on_done and truth.route_done:
-                log.info("route driven in %d frames, exiting", self.seq + 1)
-                break
+                # The leader is done; the follower, a gap behind, still has its last intersection to leave.
+                self._done_at = truth.stamp if self._done_at is None else self._done_at
+                grace = float(self.params["done_grace_s"])
+                if self.summary.follower_caught_up or truth.stamp - self._done_at >= grace:
+                    log.info("route driven in %d frames%s, exiting", self.seq + 1,
+                             "" if self.summary.follower_caught_up else f" (follower not through after {grace:.0f} s)")
+                    break
             if self.clock == "realtime":
                 next_tick += period
                 delay = next_tick - time.monotonic()
@@ -339,6 +357,12 @@ class SimService:
             self.world.step(*cmd)
             self.seq += 1
         log.info("stopping after %d frames: %s", self.seq + 1, self.counts)
+        log.info("%s", self.summary.text())
+        if self.summary_path:
+            import json
+
+            Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
+            Path(self.summary_path).write_text(json.dumps(dict(self.summary.as_dict(), counts=self.counts), indent=1))
         return 0
 
 
@@ -367,4 +391,6 @@ def main(argv=None) -> int:
         log.error("%s", err)
         return 2
     with Node("sim", args) as node:
-        return SimService(node, world, episode, params).run()
+        service = SimService(node, world, episode, params)
+        service.summary_path = args.summary
+        return service.run()

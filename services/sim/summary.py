@@ -1,0 +1,97 @@
+"""How an episode went, from ground truth alone: the sim's own scorecard.
+
+Fed every GroundTruth the sim publishes; knows nothing of the planner. It
+counts the intersections each robot has left with the turn taken, compares
+the follower's k-th turn with the leader's k-th, counts collision and
+off-road onsets, and the share of frames with the gap in the band. The sim
+prints a line per intersection the follower leaves and the whole summary on
+exit (and can write it as JSON for benchmarks). Pure Python: it runs in both
+environments.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+
+@dataclass
+class EpisodeSummary:
+    gap_target_m: float = 0.45
+    gap_band_m: float = 0.10
+    warmup_s: float = 1.0  # the start (the robots placed, not yet moving) is not scored
+    map_name: str = ""
+    seed: int = 0
+    route: str = ""
+    frames: int = 0
+    sim_time_s: float = 0.0
+    leader_turns: list[str] = field(default_factory=list)
+    follower_turns: list[str] = field(default_factory=list)
+    collisions: int = 0
+    collision_frames: int = 0
+    off_road: int = 0
+    gap_frames: int = 0
+    gap_in_band_frames: int = 0
+    route_done: bool = False
+    _collided: bool = False
+    _off: bool = False
+
+    def add(self, truth) -> list[str]:
+        """Fold in one frame; returns the progress lines it gives (intersections the follower left)."""
+        lines = []
+        self.frames += 1
+        self.sim_time_s = float(truth.stamp)
+        for ev in truth.events:
+            if ev.kind != "leave":
+                continue
+            if ev.robot == "leader":
+                self.leader_turns.append(ev.turn or "?")
+            elif ev.robot == "follower":
+                self.follower_turns.append(ev.turn or "?")
+                k = len(self.follower_turns)
+                lead = self.leader_turns[k - 1] if k <= len(self.leader_turns) else "?"
+                lines.append(f"intersection {k} done: follower {ev.turn or '?'}, leader {lead} "
+                             f"({'agreed' if ev.turn == lead else 'DISAGREED'}), gap {truth.leader_distance_m:.2f} m")
+        if truth.collision and not self._collided:
+            self.collisions += 1
+        self.collision_frames += int(bool(truth.collision))
+        if truth.off_road and not self._off:
+            self.off_road += 1
+        self._collided, self._off = bool(truth.collision), bool(truth.off_road)
+        if truth.stamp >= self.warmup_s:
+            self.gap_frames += 1
+            self.gap_in_band_frames += int(abs(truth.leader_distance_m - self.gap_target_m) <= self.gap_band_m)
+        self.route_done = self.route_done or bool(truth.route_done)
+        return lines
+
+    @property
+    def intersections(self) -> int:
+        return len(self.follower_turns)
+
+    @property
+    def turns_agreed(self) -> int:
+        return sum(f == lead for f, lead in zip(self.follower_turns, self.leader_turns))
+
+    @property
+    def gap_in_band(self) -> float:
+        return self.gap_in_band_frames / self.gap_frames if self.gap_frames else 0.0
+
+    @property
+    def follower_caught_up(self) -> bool:
+        """The follower has left as many intersections as the leader."""
+        return len(self.follower_turns) >= len(self.leader_turns)
+
+    def as_dict(self) -> dict:
+        out = {k: v for k, v in asdict(self).items() if not k.startswith("_")}
+        out.update(intersections=self.intersections, turns_agreed=self.turns_agreed,
+                   gap_in_band=round(self.gap_in_band, 4))
+        return out
+
+    def text(self) -> str:
+        return (f"summary: {self.map_name} seed {self.seed} route {self.route}: "
+                f"{self.intersections} intersections (leader {len(self.leader_turns)}), "
+                f"turns agreed {self.turns_agreed}/{self.intersections} "
+                f"[follower {' '.join(t[0] for t in self.follower_turns) or '-'} | "
+                f"leader {' '.join(t[0] for t in self.leader_turns) or '-'}], "
+                f"collisions {self.collisions}, off-road {self.off_road}, "
+                f"gap in band ({self.gap_target_m:.2f} +/- {self.gap_band_m:.2f} m) {self.gap_in_band:.0%}, "
+                f"{self.frames} frames, {self.sim_time_s:.1f} s sim time")
