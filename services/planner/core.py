@@ -73,6 +73,7 @@ class Planner:
         self.cooldown_until_m = -1.0
         self.intersections_done = 0
         self.turns_taken: list[str] = []
+        self.defaults_used = 0  # stop lines reached with no evidence of the leader's manoeuvre at all
         self._now: Optional[float] = None
         self._last_cmd = (0.0, 0.0)
         self._lane_invalid_since: Optional[float] = None
@@ -245,7 +246,9 @@ class Planner:
 
     def _guess_action(self, now: float) -> str:
         """Nothing queued at the line: the detector decides from what it has, else the default."""
+        before = len(self.detector.decisions)
         action = self.detector.force(now, self.p["intersection"]["default_action"])
+        self.defaults_used += int(self.detector.last_was_default and len(self.detector.decisions) > before)
         return action  # force() queued it; the transition pops it
 
     # --- entering states --------------------------------------------------------

@@ -90,6 +90,7 @@ class ManoeuvreDetector:
         self._samples: collections.deque[_Sample] = collections.deque()
         self._lines: list[_Intersection] = []
         self.decisions: list[str] = []  # every decision, in order (for logs and tests)
+        self.last_was_default = False  # force() had no evidence and took the default
 
     # --- inputs ------------------------------------------------------------
 
@@ -143,8 +144,10 @@ class ManoeuvreDetector:
         """At the stop line with nothing decided: decide now from what there is, else ``default``."""
         for line in self._lines:
             if line.decided is None and not line.popped:
-                action = self._decide(line, t, forced=True) or default
-                return self._queue(line, action)
+                decided = self._decide(line, t, forced=True)
+                self.last_was_default = decided is None
+                return self._queue(line, decided or default)
+        self.last_was_default = True
         self.queue.push(default)
         self.decisions.append(default)
         return default

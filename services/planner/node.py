@@ -46,6 +46,7 @@ class PlannerNode:
         self.last_state: Optional[tuple] = None
         self.last_state_wall = 0.0
         self.last_done = 0
+        self.defaults_logged = 0
         self.last_answer: Optional[tuple[int, float]] = None
         self.faults = 0
 
@@ -133,6 +134,7 @@ class PlannerNode:
         for name in self.alive:
             self.planner.set_tracker_alive(name, True)
         self.last_done = 0
+        self.defaults_logged = 0
         del old
 
     def _watchdog(self) -> None:
@@ -169,6 +171,10 @@ class PlannerNode:
         if state.intersections_done > self.last_done:
             self.last_done = state.intersections_done
             gap = "-" if state.gap_m is None else f"{state.gap_m:.2f} m"
+            if self.planner.defaults_used > self.defaults_logged:
+                self.defaults_logged = self.planner.defaults_used
+                self.log.warning("intersection %d: no sign of the leader's manoeuvre at the line, took the "
+                                 "default %s", state.intersections_done, self.planner.turns_taken[-1])
             self.log.info("intersection %d done: %s, gap %s, state %s, queue %s", state.intersections_done,
                           self.planner.turns_taken[-1], gap, state.state, list(state.queue) or "[]")
 
