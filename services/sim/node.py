@@ -60,6 +60,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-exit-on-done", dest="exit_on_done", action="store_false",
                    help="keep running after the route (the default exits)")
     p.add_argument("--summary", metavar="FILE", help="write the episode summary here as JSON on exit")
+    p.add_argument("--montage", metavar="PNG", help="on exit, write top-down + camera views of the start and of "
+                                                    "each intersection the follower left")
     p.add_argument("--lockstep-timeout", type=float, help="longest wait for the Command answering a frame (s)")
     p.add_argument("--leader-speed", type=float, help="leader cruise speed (m/s)")
     p.add_argument("--marker-id", type=int)
@@ -166,6 +168,7 @@ class SimService:
         self._latest: Optional[tuple[tuple[float, float], float]] = None  # realtime: (cmd, received_at)
         self._snapshot = self._make_status()
         self.summary_path: Optional[str] = None
+        self.montage = None  # services.sim.montage.Montage when --montage is given
         self._new_episode()
 
     # status
@@ -243,8 +246,12 @@ class SimService:
         if every > 0 and seq % every == 0 and seq > 0:
             self.infos.put(world.camera_info(seq, stamp))
         self._episode_events(truth)
-        for line in self.summary.add(truth):
+        lines = self.summary.add(truth)
+        for line in lines:
             log.info("%s", line)
+        if self.montage is not None and (lines or seq == 0):
+            self.montage.add(world, rgb, f"{'start' if seq == 0 else lines[-1].split(',')[0]} "
+                                         f"(t {truth.stamp:.0f} s, gap {truth.leader_distance_m:.2f} m)")
         return truth
 
     def _episode_events(self, truth: schema.GroundTruth) -> None:
@@ -358,6 +365,8 @@ class SimService:
             self.seq += 1
         log.info("stopping after %d frames: %s", self.seq + 1, self.counts)
         log.info("%s", self.summary.text())
+        if self.montage is not None and (path := self.montage.write()) is not None:
+            log.info("montage: %s", path)
         if self.summary_path:
             import json
 
@@ -393,4 +402,8 @@ def main(argv=None) -> int:
     with Node("sim", args) as node:
         service = SimService(node, world, episode, params)
         service.summary_path = args.summary
+        if args.montage:
+            from services.sim.montage import Montage
+
+            service.montage = Montage(args.montage)
         return service.run()
