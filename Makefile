@@ -37,7 +37,7 @@ system-packages:
 
 setup: system-packages $(VENV)/.installed $(SIM_VENV)/.installed
 
-DEMO_ARGS ?=
+DEMO_ARGS ?= --sim-args "--montage runs/demo_montage.png"
 
 demo: setup
 	$(VENV)/bin/duckiefollow up --until sim $(DEMO_ARGS)

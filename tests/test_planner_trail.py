@@ -1,0 +1,63 @@
+"""The leader's trail and the robot response in odometry: pure, no sim."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from services.planner.odometry import Actuator, Odometry, Pose
+from services.planner.trail import LeaderTrail
+
+
+def test_actuator_has_dead_time_then_lag():
+    act = Actuator(delay_s=0.1, tau_v_s=0.2, tau_w_s=0.2)
+    dt = 0.01
+    v = [act.step(1.0, 0.0, dt)[0] for _ in range(100)]
+    assert max(v[:9]) == 0.0  # nothing before the dead time
+    # One time constant after the dead time: 1 - 1/e of the step.
+    assert v[9 + 20] == pytest.approx(1 - math.exp(-1), abs=0.03)
+    assert v[-1] == pytest.approx(1 - math.exp(-0.9 / 0.2), abs=0.03)
+
+
+def test_odometry_through_the_response_counts_less_than_the_commands_on_a_start():
+    raw, lagged = Odometry(), Odometry(Actuator(0.15, 0.2, 0.25))
+    for _ in range(30):
+        raw.advance(0.3, 0.0, 1 / 30)
+        lagged.advance(0.3, 0.0, 1 / 30)
+    assert raw.distance == pytest.approx(0.3)
+    # 1 s after a start: 0.3 m/s x (1 s - dead time - one lag time constant), about 0.2 m, not 0.3.
+    assert 0.17 < lagged.distance < 0.22
+
+
+def test_pure_pursuit_on_a_straight_trail_steers_back_to_it():
+    trail = LeaderTrail(camera_forward_m=0.0)
+    # The leader's track: the x axis. We stand 5 cm to its left, heading along it.
+    for i in range(60):
+        trail.add(float(i), Pose(0.0, 0.0, 0.0), 0.05 + i * 0.01, 0.0)
+    me = Pose(0.0, 0.05, 0.0)
+    k = trail.curvature(me, 0.25)
+    assert k is not None and k < 0  # steer right, towards the track
+    assert trail.target(me, 2.0) is None  # the trail does not reach that far
+
+
+def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter_circle():
+    trail = LeaderTrail(camera_forward_m=0.0)
+    r = 0.175
+    me = Pose(0.0, 0.0, 0.0)
+    # Straight ahead for 0.2 m, then 45 degrees of a right bend of radius r, seen from the origin.
+    pts = [(x, 0.0, 0.0) for x in [0.05 + 0.01 * i for i in range(16)]]
+    for i in range(1, 11):
+        a = (math.pi / 4) * i / 10
+        pts.append((0.2 + r * math.sin(a), -(r - r * math.cos(a)), -a))
+    for t, (x, y, h) in enumerate(pts):
+        trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
+    assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
+    end = trail.points[-1]
+    assert end.heading == pytest.approx(-math.pi / 2, abs=0.02)  # the bend finished at 90 degrees
+    # The exit road: r to the right of where the bend began, going straight down from there.
+    assert end.x == pytest.approx(0.2 + r, abs=0.01)
+    assert end.y == pytest.approx(-r - 0.3, abs=0.01)
+    assert not trail.extend_through_bend(31.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)  # once
+    trail.add(32.0, me, 0.3, 0.0)  # seen again: the guess gives way
+    assert not any(p.synthetic for p in trail.points)

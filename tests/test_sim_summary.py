@@ -1,0 +1,32 @@
+"""The sim's episode scorecard from ground truth alone (pure, no sim)."""
+
+from __future__ import annotations
+
+from services.sim.summary import EpisodeSummary
+from shared import schema
+
+
+def truth(seq, gap, events=(), collision=False):
+    pose = schema.Pose2D(x=0.0, y=0.0, theta=0.0)
+    return schema.GroundTruth(seq=seq, stamp=seq / 30.0, follower=pose, leader=pose, leader_distance_m=gap,
+                              leader_bearing_rad=0.0, leader_yaw_rad=0.0, leader_visible=True,
+                              collision=collision, events=list(events))
+
+
+def leave(robot, turn):
+    return schema.IntersectionEvent(robot=robot, kind="leave", tile=[2, 0], turn=turn)
+
+
+def test_turns_agreement_collisions_and_gap_band():
+    s = EpisodeSummary(gap_target_m=0.45, gap_band_m=0.10, warmup_s=0.0)
+    s.add(truth(0, 0.45, [leave("leader", "LEFT")]))
+    lines = s.add(truth(1, 0.50, [leave("follower", "LEFT")]))
+    assert lines and "agreed" in lines[0] and "intersection 1" in lines[0]
+    s.add(truth(2, 0.80, [leave("leader", "RIGHT")], collision=True))
+    s.add(truth(3, 0.40, [leave("follower", "STRAIGHT")], collision=True))  # one collision, two frames
+    assert (s.intersections, s.turns_agreed, s.collisions, s.collision_frames) == (2, 1, 1, 2)
+    assert s.gap_in_band == 0.75
+    assert s.follower_caught_up
+    d = s.as_dict()
+    assert d["leader_turns"] == ["LEFT", "RIGHT"] and d["turns_agreed"] == 1
+    assert "turns agreed 1/2" in s.text()
