@@ -87,6 +87,7 @@ class ManoeuvreDetector:
         self.history_s, self.lost_s, self.same_line_m = history_s, lost_s, same_line_m
         self.edge_bearing_rad = edge_bearing_rad
         self.same_line_s = same_line_s
+        self.approach_window_m = 0.06  # leader samples this far before the line give its heading there (short: a bend may end at the line)
         self._samples: collections.deque[_Sample] = collections.deque()
         self._lines: list[_Intersection] = []
         self.decisions: list[str] = []  # every decision, in order (for logs and tests)
@@ -173,14 +174,23 @@ class ManoeuvreDetector:
         return action
 
     def _past_line(self, line: _Intersection) -> list[tuple[_Sample, float, float]]:
-        """Samples of the leader past the line: (sample, along-road metres past it, heading change)."""
+        """Samples of the leader past the line: (sample, along-road metres past it, heading change).
+
+        The heading change is measured from the leader's own heading as it reached the line when we
+        saw that (the road direction from our lane estimate is off by tens of degrees when the line
+        comes right after a bend); from the lane's road direction otherwise."""
         c, s = math.cos(line.road_heading), math.sin(line.road_heading)
-        out = []
+        out, before = [], []
         for smp in self._samples:
             along = (smp.x - line.x) * c + (smp.y - line.y) * s
             if along >= 0.0:
-                out.append((smp, along, wrap(smp.heading - line.road_heading)))
-        return out
+                out.append((smp, along, smp.heading))
+            elif along >= -self.approach_window_m:
+                before.append(smp.heading)
+        ref = line.road_heading
+        if len(before) >= 2:
+            ref = wrap(line.road_heading + statistics.median(wrap(h - line.road_heading) for h in before))
+        return [(smp, along, wrap(h - ref)) for smp, along, h in out]
 
     def _decide(self, line: _Intersection, t: float, forced: bool) -> Optional[str]:
         past = self._past_line(line)
