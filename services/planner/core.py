@@ -209,7 +209,9 @@ class Planner:
             if self.fsm.state not in sm.MANOEUVRES and self.path is None:
                 ev.add(sm.EV_LANE_LOST)
                 stop = True
-        if self.leader is not None:
+        if self.leader is not None and now - self.leader.seen_at <= gp["too_close_fresh_s"]:
+            # Judged on a measurement, not on the filter coasting: through a turn the straight-line
+            # distance shrinks, and half a second of that closing rate extrapolated reads as "too close".
             gap = self.leader.distance_m
             if gap < gp["too_close_m"]:
                 self._too_close = True

@@ -34,6 +34,7 @@ gap:
   rate_gain: 1.0              # weight of the closing rate (leader speed = own speed + gap rate)
   too_close_m: 0.25           # below: STOPPED (leader_too_close)
   resume_m: 0.32              # above: all clear again (hysteresis)
+  too_close_fresh_s: 0.07     # only a measurement this recent (about 2 frames) can say "too close"
 
 leader:
   unseen_s: 0.6               # FOLLOWING -> MOVING_IN_LANE after this long without the leader
