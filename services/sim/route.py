@@ -243,26 +243,35 @@ def parse_route(spec: str) -> tuple[Optional[list[str]], int]:
 
 
 def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
-         min_length_m: float = 0.0, tail_segments: int = 2, max_segments: int = 2000) -> Path:
+         min_length_m: float = 0.0, tail_segments: int = 2, max_segments: int = 2000,
+         min_tail_m: float = 1.0) -> Path:
     """Walk the lane graph from ``start``, taking the route's turn at each
     intersection, then ``tail_segments`` more so the last turn is completed
-    with room to stop. With no turns, drive at least ``min_length_m``."""
+    with room to stop. With no turns, drive at least ``min_length_m``.
+
+    The tail is at least ``min_tail_m`` long (it goes on through an intersection,
+    straight where it can, rather than stop short of one): a leader that stops
+    a tile past its last intersection holds a follower, a gap behind, on that
+    intersection's exit edge, and the follower never leaves it."""
     wanted, n_random = parse_route(spec)
     total_turns = n_random if wanted is None else len(wanted)
     segments, turns = [start], []
     tail = None  # segments left once every turn is taken
+    tail_m = 0.0  # length driven since the tail began
     length = start.length
     while len(segments) < max_segments:
         if tail is None and len(turns) >= total_turns and not segments[-1].in_intersection:
             if length >= min_length_m or total_turns > 0:
                 tail = tail_segments
         if tail is not None:
-            if tail == 0:
+            if tail <= 0 and tail_m >= min_tail_m:
                 break
             tail -= 1
         options = graph.successors(segments[-1])
         if tail is not None and any(seg.in_intersection for seg in options):
-            break  # the tail ends at the next stop line: never half an intersection
+            if tail_m >= min_tail_m:
+                break  # the tail ends at the next stop line: never half an intersection
+            # too short to stop in: through this intersection, then on
         if not options:
             if len(turns) < total_turns:
                 raise RouteError(f"the lane ends at tile {segments[-1].tile} before the route's "
@@ -287,6 +296,8 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
             turns.append(turn)
         segments.append(nxt)
         length += nxt.length
+        if tail is not None:
+            tail_m += nxt.length
     else:
         raise RouteError(f"no route with {total_turns} turns within {max_segments} tiles: "
                          f"does this map have reachable intersections? ({len(graph.intersections())} intersection tiles)")
