@@ -130,6 +130,9 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="episodes at once (only 1 is supported: one sim at a time)")
     p.add_argument("--runs", default=str(REPO / "runs/follow"), help="logs and summaries per episode")
     p.add_argument("--out", default=str(REPO / "docs/follow.md"))
+    p.add_argument("--merge", action="store_true",
+                   help="rerun only these maps/seeds and replace their rows in the last results.json; the table "
+                        "covers every episode there")
     args = p.parse_args(argv)
     if args.jobs != 1:
         p.error("--jobs 1 only: the sim needs a core of its own")
@@ -137,6 +140,10 @@ def main(argv=None) -> int:
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = [(m, int(s)) for m in args.maps.split(",") for s in args.seeds.split(",")]
     results = []
+    earlier = []
+    if args.merge and (out_dir / "results.json").exists():
+        earlier = [r for r in json.loads((out_dir / "results.json").read_text())
+                   if (r["map_name"], r["seed"]) not in set(plan)]
     print(bar(0, len(plan)), flush=True)
     for i, (m, s) in enumerate(plan, start=1):
         r = episode(m, s, args, out_dir)
@@ -145,7 +152,10 @@ def main(argv=None) -> int:
         detail = r.get("error") or (f"{r['intersections']}/{sc['leader']} intersections, agreed {sc['agreed']}, "
                                     f"collisions {r['collisions']}, gap in band {r['gap_in_band']:.0%}")
         print(f"{bar(i, len(plan))} {m} seed {s}: {detail} ({r['wall_s']:.0f} s)", flush=True)
-        (out_dir / "results.json").write_text(json.dumps(results, indent=1))
+        (out_dir / "results.json").write_text(json.dumps(earlier + results, indent=1))
+    if args.merge:
+        order = {m: i for i, m in enumerate(MAPS)}
+        results = sorted(earlier + results, key=lambda r: (order.get(r["map_name"], 99), r["seed"]))
     table = markdown(results, args)
     print(table)
     header = ("# Follow benchmark\n\nThe closed loop in the real gym-duckietown sim: router, sim, lane, ArUco "
