@@ -60,6 +60,7 @@ class Planner:
             lost_turn_rad=math.radians(mp["lost_turn_deg"]), straight_m=mp["straight_m"], window=mp["window"],
             min_samples=mp["min_samples"], history_s=mp["history_s"], lost_s=mp["lost_s"],
             edge_bearing_rad=math.radians(mp["edge_bearing_deg"]),
+            camera_forward_m=params["intersection"]["camera_forward_m"],
         )
         self.fsm = sm.StateMachine()
         rp = params["robot"]
@@ -285,6 +286,14 @@ class Planner:
         # The intersection frame: on the right-lane centre at the tile edge, along the road.
         ex = pose.x + ahead * math.cos(road) + offset * math.sin(road)
         ey = pose.y + ahead * math.sin(road) - offset * math.cos(road)
+        at_line = self.detector.leader_at_line() if ip["entry_from_leader"] else None
+        if at_line is not None:
+            # Where the leader crossed the line: on the lane centre, along the road, whatever our lane
+            # estimate says this close to the line. Keep our own countdown for the distance to it.
+            lx, ly, road = at_line
+            ex = lx + ip["entry_offset_m"] * math.cos(road)
+            ey = ly + ip["entry_offset_m"] * math.sin(road)
+            ahead = max(0.0, (ex - pose.x) * math.cos(road) + (ey - pose.y) * math.sin(road))
         path = plan_through(action, Pose(ex, ey, road), lead_in_m=ahead + 0.05, tile_m=ip["tile_m"],
                             lane_offset_m=ip["lane_offset_m"], run_out_m=ip["run_out_m"])
         self.path = PurePursuit(path, ip["lookahead_m"][action], ip["finish_m"], run_out_m=ip["run_out_m"])

@@ -56,6 +56,7 @@ intersection:
   min_sightings: 3            # frames a stop line must be seen before it counts (one false alarm is not a line)
   trigger_m: 0.05             # axle this far before the line -> start the manoeuvre
   entry_offset_m: 0.0         # from the stop line to the start of the Bézier (the tile edge)
+  entry_from_leader: true     # the path's entry pose from where the leader crossed the line (else the lane estimate)
   tile_m: 0.585
   lane_offset_m: 0.117        # right-lane centre to the yellow centre line (0.20 tile)
   run_out_m: 0.15             # straight stretch after the curve for pure pursuit to aim at

@@ -80,13 +80,15 @@ class ManoeuvreDetector:
     def __init__(self, queue: ActionQueue, turn_rad: float = math.radians(40), straight_rad: float = math.radians(20),
                  lost_turn_rad: float = math.radians(20), straight_m: float = 0.25, window: int = 5,
                  min_samples: int = 3, history_s: float = 3.0, lost_s: float = 0.3, same_line_m: float = 0.25,
-                 edge_bearing_rad: float = math.radians(20), same_line_s: float = 10.0):
+                 edge_bearing_rad: float = math.radians(20), same_line_s: float = 10.0,
+                 camera_forward_m: float = 0.0):
         self.queue = queue
         self.turn_rad, self.straight_rad, self.lost_turn_rad = turn_rad, straight_rad, lost_turn_rad
         self.straight_m, self.window, self.min_samples = straight_m, window, min_samples
         self.history_s, self.lost_s, self.same_line_m = history_s, lost_s, same_line_m
         self.edge_bearing_rad = edge_bearing_rad
         self.same_line_s = same_line_s
+        self.camera_forward_m = camera_forward_m  # tracker fixes are from the camera, poses are the axle's
         self.approach_window_m = 0.06  # leader samples this far before the line give its heading there (short: a bend may end at the line)
         self._samples: collections.deque[_Sample] = collections.deque()
         self._lines: list[_Intersection] = []
@@ -124,7 +126,8 @@ class ManoeuvreDetector:
         del self._lines[:-6]
 
     def observe_leader(self, t: float, pose: Pose, distance_m: float, bearing_rad: float, yaw_rad: float) -> None:
-        lx, ly = pose.to_world(distance_m * math.cos(bearing_rad), distance_m * math.sin(bearing_rad))
+        lx, ly = pose.to_world(self.camera_forward_m + distance_m * math.cos(bearing_rad),
+                               distance_m * math.sin(bearing_rad))
         self._samples.append(_Sample(t, lx, ly, wrap(pose.theta + yaw_rad), bearing_rad))
         while self._samples and t - self._samples[0].t > self.history_s:
             self._samples.popleft()
@@ -163,6 +166,23 @@ class ManoeuvreDetector:
                 break
         # Passed lines are kept a while so that sighting them again matches them, not a new one.
         del self._lines[:-4]
+
+    def leader_at_line(self) -> Optional[tuple[float, float, float]]:
+        """Where the leader crossed the next line and which way it was going: (x, y, heading), odometry frame.
+
+        The leader drives the lane centre, so this is the intersection's entry pose, and much better
+        than our lane estimate right at the line (often invalid there, or tens of degrees off)."""
+        for line in self._lines:
+            if not line.popped:
+                c, s = math.cos(line.road_heading), math.sin(line.road_heading)
+                near = [smp for smp in self._samples
+                        if abs((smp.x - line.x) * c + (smp.y - line.y) * s) <= self.approach_window_m]
+                if len(near) < 2:
+                    return None
+                h0 = near[0].heading
+                heading = wrap(h0 + statistics.median(wrap(smp.heading - h0) for smp in near))
+                return (statistics.median(smp.x for smp in near), statistics.median(smp.y for smp in near), heading)
+        return None
 
     def pending_lines(self) -> int:
         return sum(1 for line in self._lines if line.decided is None and not line.popped)
