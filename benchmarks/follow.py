@@ -102,6 +102,7 @@ def markdown(results: list[dict], args) -> str:
     completed = sum(s["completed"] for s in with_route)
     agreed = sum(s["agreed"] for s in with_route)
     leader = sum(s["leader"] for s in with_route)
+    crossed = sum(r["intersections"] for r in results if "error" not in r and not r.get("no_intersections"))
     bands = [s["band"] for s in scored if s["ok"]]
     band = sum(bands) / len(bands) if bands else 0.0
     lines = [
@@ -109,9 +110,12 @@ def markdown(results: list[dict], args) -> str:
         f"| episodes completing a route of >= {MIN_INTERSECTIONS} intersections without collision "
         f"| {completed}/{len(with_route)} = {completed / max(1, len(with_route)):.0%} | >= 90% "
         f"| {'yes' if with_route and completed / len(with_route) >= 0.9 else 'no'} |",
-        f"| turn agreement with the leader | {agreed}/{leader} = {agreed / max(1, leader):.0%} | >= 95% "
+        f"| turn agreement with the leader, over the leader's intersections (one not reached counts as missed) "
+        f"| {agreed}/{leader} = {agreed / max(1, leader):.1%} | >= 95% "
         f"| {'yes' if leader and agreed / leader >= 0.95 else 'no'} |",
-        f"| time with the gap in band (mean over episodes) | {band:.0%} | >= 85% | {'yes' if band >= 0.85 else 'no'} |",
+        f"| turn agreement over the intersections the follower crossed | {agreed}/{crossed} = "
+        f"{agreed / max(1, crossed):.1%} | (>= 95%) | {'yes' if crossed and agreed / crossed >= 0.95 else 'no'} |",
+        f"| time with the gap in band (mean over episodes) | {band:.1%} | >= 85% | {'yes' if band >= 0.85 else 'no'} |",
     ]
     no_int = sorted({r["map_name"] for r in results if r.get("no_intersections")})
     note = (f"\nMaps with no intersection on their roads (a free route, no turns; left out of the first two "
@@ -130,6 +134,7 @@ def main(argv=None) -> int:
     p.add_argument("--jobs", type=int, default=1, help="episodes at once (only 1 is supported: one sim at a time)")
     p.add_argument("--runs", default=str(REPO / "runs/follow"), help="logs and summaries per episode")
     p.add_argument("--out", default=str(REPO / "docs/follow.md"))
+    p.add_argument("--table-only", action="store_true", help="write the table from the last results.json, run nothing")
     p.add_argument("--merge", action="store_true",
                    help="rerun only these maps/seeds and replace their rows in the last results.json; the table "
                         "covers every episode there")
@@ -139,6 +144,8 @@ def main(argv=None) -> int:
     out_dir = Path(args.runs)
     out_dir.mkdir(parents=True, exist_ok=True)
     plan = [(m, int(s)) for m in args.maps.split(",") for s in args.seeds.split(",")]
+    if args.table_only:
+        plan, args.merge = [], True
     results = []
     earlier = []
     if args.merge and (out_dir / "results.json").exists():
