@@ -250,8 +250,9 @@ class SimService:
         for line in lines:
             log.info("%s", line)
         if self.montage is not None and (lines or seq == 0):
-            self.montage.add(world, rgb, f"{'start' if seq == 0 else lines[-1].split(',')[0]} "
-                                         f"(t {truth.stamp:.0f} s, gap {truth.leader_distance_m:.2f} m)")
+            what = "start" if seq == 0 else lines[-1].split(",")[0].replace("intersection ", "#").replace(
+                " done: follower", "")
+            self.montage.add(world, rgb, f"{what}  t {truth.stamp:.0f} s  gap {truth.leader_distance_m:.2f} m")
         return truth
 
     def _episode_events(self, truth: schema.GroundTruth) -> None:
