@@ -19,22 +19,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import socket
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+from tools.ports import free_port  # noqa: E402
+
 MAPS = ("ETH_large_intersect", "ETH_small_intersect", "loop_dyn_duckiebots", "loop_obstacles",
         "regress_4way_adam", "udem1")
 MIN_INTERSECTIONS = 4
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: Path, timeout_s: float) -> dict:

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -26,6 +25,7 @@ sys.path.insert(0, str(REPO))
 
 from shared import keys, schema  # noqa: E402
 from shared.bus import Node  # noqa: E402
+from tools.ports import free_port, wait_port  # noqa: E402
 
 SIM_PYTHON = os.environ.get("DUCKIEFOLLOW_SIM_PYTHON", str(REPO / ".venv-sim/bin/python"))
 
@@ -51,12 +51,6 @@ print({n} / (time.perf_counter() - t0))
 """
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def raw_fps(map_name: str, width: int, height: int, frames: int, with_robot: bool) -> float:
     code = RAW.format(repo=str(REPO), map=map_name, w=width, h=height, n=frames, with_robot=with_robot)
     out = subprocess.run([SIM_PYTHON, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
@@ -72,11 +66,8 @@ def service_fps(map_name: str, width: int, height: int, frames: int, warmup: int
                               stdout=open(f"{logs}/router.log", "w"), stderr=subprocess.STDOUT, start_new_session=True)
     sim = None
     try:
-        deadline = time.monotonic() + 10
-        while socket.socket().connect_ex(("127.0.0.1", port)) != 0:
-            if time.monotonic() > deadline:
-                raise RuntimeError("router did not start")
-            time.sleep(0.05)
+        if not wait_port(port, 10):
+            raise RuntimeError("router did not start")
         args = argparse.Namespace(connect=[endpoint], listen=None, mode="client", cfg=None, robot="follower")
         with Node("bench-stub", args, handle_signals=False) as node:
             images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)

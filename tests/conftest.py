@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-import sys
-
 import pytest
 
 from tests.procs import MAIN_PYTHON, Proc, bus_args, free_port, wait_port

@@ -5,32 +5,22 @@ from __future__ import annotations
 import argparse
 import os
 import signal
-import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Optional
+
+from tools import ports
+from tools.ports import free_port  # noqa: F401 (tests take it from here)
 
 REPO = Path(__file__).resolve().parent.parent
 MAIN_PYTHON = sys.executable
 SIM_PYTHON = os.environ.get("DUCKIEFOLLOW_SIM_PYTHON", str(REPO / ".venv-sim/bin/python"))
 
 
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
 def wait_port(port: int, timeout: float = 10.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise TimeoutError(f"nothing listened on 127.0.0.1:{port} within {timeout} s")
+    if not ports.wait_port(port, timeout):
+        raise TimeoutError(f"nothing listened on 127.0.0.1:{port} within {timeout} s")
 
 
 class Proc:

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -24,32 +23,16 @@ from tqdm import tqdm
 
 from shared import bus, keys, schema
 from shared.recording import RecordingWriter
-from tools import process_table
+from tools import ports, process_table
 from tools.process_table import REPO
 
 SIM_START_TIMEOUT_S = 60.0
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
-
-
-def _wait_port(port: int, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
-
-
 def record_episode(out: Path, map_name: str, seed: int, frames: int, sim_args: list[str],
                    robot: str = keys.DEFAULT_ROBOT, progress: bool = True) -> dict:
     """Run one sim episode to completion and record it; returns counts."""
-    port = _free_port()
+    port = ports.free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     env = dict(os.environ, DUCKIEFOLLOW_CONNECT=endpoint, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
     log_path = out.with_suffix(".sim.log")
@@ -57,7 +40,7 @@ def record_episode(out: Path, map_name: str, seed: int, frames: int, sim_args: l
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     sim = None
     try:
-        if not _wait_port(port, 10):
+        if not ports.wait_port(port, 10):
             raise RuntimeError(f"router did not start on {endpoint}")
         args = bus.add_bus_args(argparse.ArgumentParser()).parse_args(["--connect", endpoint, "--robot", robot])
         image_key, info_key = keys.CAMERA_IMAGE.key(robot), keys.CAMERA_INFO.key(robot)

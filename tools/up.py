@@ -13,14 +13,13 @@ import ctypes
 import os
 import shlex
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 from typing import Optional
 
-from tools import process_table
+from tools import ports, process_table
 from tools.process_table import REPO, Process
 
 STOP_GRACE_S = 2.5
@@ -65,19 +64,13 @@ class Child:
 def _port_busy(endpoint: str) -> bool:
     if not endpoint.startswith("tcp/"):
         return False
-    host, _, port = endpoint[4:].rpartition(":")
-    with socket.socket() as sock:
-        sock.settimeout(0.3)
-        return sock.connect_ex((host, int(port))) == 0
+    host, port = ports.endpoint_host_port(endpoint)
+    return ports.port_open(port, host)
 
 
-def _wait_port(endpoint: str, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if _port_busy(endpoint):
-            return True
-        time.sleep(0.05)
-    return False
+def _wait_router(endpoint: str, timeout: float) -> bool:
+    host, port = ports.endpoint_host_port(endpoint)
+    return ports.wait_port(port, timeout, host)
 
 
 def select(names: Optional[str]) -> list[Process]:
@@ -147,7 +140,7 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         children.append(Child("router", [sys.executable, "-m", "tools.router", "--listen", args.router],
                               COLOURS[0], env))
-        if not _wait_port(args.router, 10.0):
+        if not _wait_router(args.router, 10.0):
             log(f"error: the router did not open {args.router} within 10 s")
             stop_all(children, log)
             return 1
