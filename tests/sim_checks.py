@@ -123,8 +123,29 @@ def check_aruco(frames: int) -> dict:
                 min_distance_m=min(distances, default=-1.0), max_distance_m=max(distances, default=-1.0))
 
 
+def check_object_placement(map_name: str) -> dict:
+    """Where the map's ``pos:`` objects land: the worst distance from tile_size * pos
+    (tile units, x east, z down the rows), and how many sit on a drivable tile."""
+    import numpy as np
+
+    from services.sim import simulator as simmod
+
+    sim = simmod.make_simulator(map_name, width=80, height=60, frame_rate=30.0, seed=0)
+    ts = sim.road_tile_size
+    descs = [d for d in sim.map_data["objects"].values() if d["kind"] != "floor_tag"]
+    worst, on_road, placed = 0.0, 0, 0
+    for desc, obj in zip(descs, sim.objects):
+        if "pos" not in desc:
+            continue
+        want = ts * np.array([float(desc["pos"][0]), float(desc["pos"][1])])
+        worst = max(worst, float(np.linalg.norm(np.array([obj.pos[0], obj.pos[2]]) - want)))
+        on_road += int(bool(sim._drivable_pos(obj.pos)))
+        placed += 1
+    return dict(placed=placed, worst_m=worst, on_road=on_road, width=sim.grid_width, height=sim.grid_height)
+
+
 CHECKS = {"route": check_route, "lane_pose": check_lane_pose, "collision_box": check_leader_collision_box,
-          "aruco": check_aruco}
+          "aruco": check_aruco, "object_placement": check_object_placement}
 
 if __name__ == "__main__":
     sys.path.insert(0, str(REPO))

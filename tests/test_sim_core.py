@@ -49,6 +49,18 @@ def test_leader_collision_box_moves_with_it():
 
 
 @pytest.mark.sim
+@pytest.mark.parametrize("map_name", ["regress_4way_adam", "udem1"])
+def test_map_objects_land_where_the_map_puts_them(map_name):
+    # regress_4way_adam is square: stock duckietown_world moved its objects a tile down the rows, onto the road
+    r = run_check("object_placement", map_name)
+    assert r["placed"] > 5 and r["worst_m"] < 1e-6, r
+    if map_name == "regress_4way_adam":
+        # the 4-way's signs, duckie1 and building1 stand on asphalt; only barrier2 and cone2 are on a
+        # road tile, where the map itself puts them (stock placement had 10 objects on the road)
+        assert r["on_road"] == 2, r
+
+
+@pytest.mark.sim
 def test_aruco_detects_the_leader_marker_when_truth_says_visible_within_1m():
     r = run_check("aruco", 900, timeout=150)
     assert r["visible"] >= 100, r

@@ -95,6 +95,24 @@ class DuckietownSim(gd.Simulator):
         else:
             super()._load_map(map_name)
 
+    def interpret_object(self, objname: str, desc: dict):
+        """Place a map object where its map puts it.
+
+        A ``pos: [x, z]`` object (tile units) belongs at ``tile_size * (x, z)``, but
+        duckietown_world's get_transform flips z about the grid *width*
+        (``W - 1 - z``) while the simulator unflips it about the grid *height*
+        (``H - y``): the object lands ``W - 1 - H`` tiles off in z. That is zero
+        only on maps one column wider than tall; on a square map such as
+        regress_4way_adam (7x7) every object moves one tile down, onto the road.
+        Pre-shifting z by ``W - 1 - H`` cancels it. ``pose``/``place``/``attach``
+        objects are placed correctly and are left alone.
+        """
+        if "pos" in desc:
+            pos = [float(v) for v in desc["pos"]]
+            pos[1] += self.grid_width - 1 - self.grid_height
+            desc = {**desc, "pos": pos}
+        return super().interpret_object(objname, desc)
+
     def place_ego(self, pos: np.ndarray, angle: float) -> None:
         """Teleport the follower at rest: its dynamics state restarts there too,
         or the next step would integrate from the old pose."""
