@@ -8,7 +8,8 @@ import pytest
 
 from services.planner.control import PID, GapController, LaneController, RateLimiter
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
-from services.planner.odometry import Odometry, Pose, wrap
+from services.planner.odometry import Odometry, Pose
+from shared.geometry import wrap_angle
 from services.planner.trackers import KF1D, Policy, TrackerPolicy
 from services.planner.turns import (LEFT, RIGHT, STRAIGHT, PurePursuit, intersection_curve, plan_through)
 from services.planner.watchdog import Watchdog
@@ -155,7 +156,7 @@ def test_pure_pursuit_on_odometry_follows_each_turn_within_2cm(action, lookahead
         worst = max(worst, pp.cross_track(odo.pose))
     assert pp.done
     assert worst < 0.02
-    assert wrap(odo.pose.theta - path.end_heading) == pytest.approx(0.0, abs=math.radians(10))
+    assert wrap_angle(odo.pose.theta - path.end_heading) == pytest.approx(0.0, abs=math.radians(10))
 
 
 def test_odometry_integrates_a_full_circle_back_to_the_start():

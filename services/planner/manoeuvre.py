@@ -28,7 +28,8 @@ import statistics
 from dataclasses import dataclass
 from typing import Optional
 
-from services.planner.odometry import Pose, wrap
+from services.planner.odometry import Pose
+from shared.geometry import wrap_angle
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
 
 
@@ -106,7 +107,7 @@ class ManoeuvreDetector:
         road direction (closer sightings are the accurate ones, and the first
         one may have come from the end of a curve).
         """
-        road = wrap(pose.theta - lane_heading_rad)
+        road = wrap_angle(pose.theta - lane_heading_rad)
         # The point on the right-lane centre where the line is: ahead along the road, back to the centre.
         x = pose.x + distance_ahead_m * math.cos(road) + lateral_offset_m * math.sin(road)
         y = pose.y + distance_ahead_m * math.sin(road) - lateral_offset_m * math.cos(road)
@@ -128,7 +129,7 @@ class ManoeuvreDetector:
     def observe_leader(self, t: float, pose: Pose, distance_m: float, bearing_rad: float, yaw_rad: float) -> None:
         lx, ly = pose.to_world(self.camera_forward_m + distance_m * math.cos(bearing_rad),
                                distance_m * math.sin(bearing_rad))
-        self._samples.append(_Sample(t, lx, ly, wrap(pose.theta + yaw_rad), bearing_rad))
+        self._samples.append(_Sample(t, lx, ly, wrap_angle(pose.theta + yaw_rad), bearing_rad))
         while self._samples and t - self._samples[0].t > self.history_s:
             self._samples.popleft()
 
@@ -180,7 +181,7 @@ class ManoeuvreDetector:
                 if len(near) < 2:
                     return None
                 h0 = near[0].heading
-                heading = wrap(h0 + statistics.median(wrap(smp.heading - h0) for smp in near))
+                heading = wrap_angle(h0 + statistics.median(wrap_angle(smp.heading - h0) for smp in near))
                 return (statistics.median(smp.x for smp in near), statistics.median(smp.y for smp in near), heading)
         return None
 
@@ -209,8 +210,8 @@ class ManoeuvreDetector:
                 before.append(smp.heading)
         ref = line.road_heading
         if len(before) >= 2:
-            ref = wrap(line.road_heading + statistics.median(wrap(h - line.road_heading) for h in before))
-        return [(smp, along, wrap(h - ref)) for smp, along, h in out]
+            ref = wrap_angle(line.road_heading + statistics.median(wrap_angle(h - line.road_heading) for h in before))
+        return [(smp, along, wrap_angle(h - ref)) for smp, along, h in out]
 
     def _decide(self, line: _Intersection, t: float, forced: bool) -> Optional[str]:
         past = self._past_line(line)

@@ -10,14 +10,9 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+from shared.geometry import wrap_angle
 
 
-def wrap(angle: float) -> float:
-    """An angle wrapped to (-pi, pi]."""
-    a = math.fmod(angle + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 @dataclass
@@ -127,4 +122,4 @@ def _integrate(p: Pose, v: float, omega: float, dt: float) -> None:
         r = v / omega
         p.x += r * (math.sin(p.theta + dtheta) - math.sin(p.theta))
         p.y -= r * (math.cos(p.theta + dtheta) - math.cos(p.theta))
-    p.theta = wrap(p.theta + dtheta)
+    p.theta = wrap_angle(p.theta + dtheta)

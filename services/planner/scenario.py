@@ -18,7 +18,8 @@ import random
 from dataclasses import dataclass, field
 from typing import Optional
 
-from services.planner.odometry import Actuator, Odometry, Pose, wrap
+from services.planner.odometry import Actuator, Odometry, Pose
+from shared.geometry import wrap_angle
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
 from shared import schema
 
@@ -97,7 +98,7 @@ def build_road(pieces: list[tuple], step: float = 0.005) -> Road:
                 dh = sign * step / radius
                 x += step * math.cos(h + dh / 2)
                 y += step * math.sin(h + dh / 2)
-                h = wrap(h + dh)
+                h = wrap_angle(h + dh)
             road._add(x, y, h)
         if kind == "intersection":
             road.intersections.append((s_in, road.s[-1], arg))
@@ -149,7 +150,7 @@ class World:
         rx, ry = self.road.points[best]
         h = self.road.headings[best]
         lateral = -(p.x - rx) * math.sin(h) + (p.y - ry) * math.cos(h)
-        return self.road.s[best], lateral, wrap(p.theta - h)
+        return self.road.s[best], lateral, wrap_angle(p.theta - h)
 
     def leader_pose(self) -> Pose:
         return self.road.pose_at(self.s_leader)
@@ -161,7 +162,7 @@ class World:
         fp = self.follower.pose
         cam = Pose(*fp.to_world(CAMERA_FORWARD, 0.0), fp.theta)
         lx, ly = cam.to_local(mx, my)
-        return math.hypot(lx, ly), math.atan2(ly, lx), wrap(lp.theta - fp.theta)
+        return math.hypot(lx, ly), math.atan2(ly, lx), wrap_angle(lp.theta - fp.theta)
 
     # --- one frame --------------------------------------------------------------
 
@@ -190,7 +191,7 @@ class World:
         dist, bearing, yaw = self.marker_in_follower()
         self.gaps.append(dist)
         # The marker is seen when it is in the field of view and faces the camera within 60 deg.
-        facing = abs(wrap(yaw - bearing)) < math.radians(60)
+        facing = abs(wrap_angle(yaw - bearing)) < math.radians(60)
         visible = dist < 1.5 and abs(bearing) < self.fov / 2 and facing
         targets = []
         for name in self.trackers:

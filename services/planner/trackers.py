@@ -25,7 +25,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Iterable, Optional
 
-from services.planner.odometry import wrap
+from shared.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -64,7 +64,7 @@ class KF1D:
         x, v = self.x
         self.x = [x + v * dt, v]
         if self.angular:
-            self.x[0] = wrap(self.x[0])
+            self.x[0] = wrap_angle(self.x[0])
         p00, p01, p10, p11 = self.P[0][0], self.P[0][1], self.P[1][0], self.P[1][1]
         q = self.q
         dt2, dt3, dt4 = dt * dt, dt ** 3, dt ** 4
@@ -81,12 +81,12 @@ class KF1D:
             return
         innov = z - self.x[0]
         if self.angular:
-            innov = wrap(innov)
+            innov = wrap_angle(innov)
         s = self.P[0][0] + r
         k0, k1 = self.P[0][0] / s, self.P[1][0] / s
         self.x = [self.x[0] + k0 * innov, self.x[1] + k1 * innov]
         if self.angular:
-            self.x[0] = wrap(self.x[0])
+            self.x[0] = wrap_angle(self.x[0])
         p00, p01, p10, p11 = self.P[0][0], self.P[0][1], self.P[1][0], self.P[1][1]
         self.P = [[(1 - k0) * p00, (1 - k0) * p01], [p10 - k1 * p00, p11 - k1 * p01]]
 

@@ -15,7 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from services.planner.odometry import Pose, wrap
+from services.planner.odometry import Pose
+from shared.geometry import wrap_angle
 
 
 @dataclass
@@ -51,7 +52,7 @@ class LeaderTrail:
         x, y = pose.to_world(lx, ly)
         if self.points and math.hypot(x - self.points[-1].x, y - self.points[-1].y) < self.spacing_m:
             return
-        self.points.append(_Point(t, x, y, wrap(pose.theta + yaw_rad)))
+        self.points.append(_Point(t, x, y, wrap_angle(pose.theta + yaw_rad)))
         del self.points[:-self.max_points]
 
     def extend_through_bend(self, t: float, radius: dict, min_turn_rad: float, run_out_m: float) -> bool:
@@ -68,7 +69,7 @@ class LeaderTrail:
             return False
         self.extended = True
         first, last = self.points[0], self.points[-1]
-        turned = wrap(last.heading - first.heading)
+        turned = wrap_angle(last.heading - first.heading)
         if abs(turned) < min_turn_rad:
             return False
         side = 1.0 if turned > 0 else -1.0

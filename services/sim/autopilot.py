@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from services.sim.route import Path, wrap
+from services.sim.route import Path
+from shared.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -63,7 +64,7 @@ class Autopilot:
         left = np.array([-math.sin(goal.heading), math.cos(goal.heading)])
         target = goal.point + self._lateral * left
         d = target - xy
-        alpha = wrap(math.atan2(d[1], d[0]) - heading)
+        alpha = wrap_angle(math.atan2(d[1], d[0]) - heading)
         dist = max(float(np.hypot(*d)), 1e-3)
         curvature = 2.0 * math.sin(alpha) / dist
         omega = v * curvature + (self._yaw if v > 0.02 else 0.0)

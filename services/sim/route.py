@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
+from shared.geometry import wrap_angle
 
 INTERSECTION_KINDS = ("3way_left", "3way_right", "4way")
 TURNS = {"L": "LEFT", "S": "STRAIGHT", "R": "RIGHT"}
@@ -30,12 +31,6 @@ class RouteError(ValueError):
     """A route that cannot be driven on this map."""
 
 
-def wrap(angle: float) -> float:
-    """Angle wrapped to (-pi, pi]."""
-    a = math.fmod(angle + math.pi, 2 * math.pi)
-    if a <= 0:
-        a += 2 * math.pi
-    return a - math.pi
 
 
 def planar(points3) -> np.ndarray:
@@ -101,7 +96,7 @@ class Segment:
         f = (s - self.cum[k]) / span if span > 0 else 0.0
         point = self.points[k] + f * (self.points[k + 1] - self.points[k])
         heading = self.headings[k] + f * (self.headings[k + 1] - self.headings[k])
-        return point, wrap(float(heading))
+        return point, wrap_angle(float(heading))
 
     def closest(self, xy: np.ndarray) -> tuple[float, float, float, float]:
         """(s, signed offset + left, lane heading, distance) of the curve point nearest ``xy``."""
@@ -123,7 +118,7 @@ class Segment:
         s = float(self.cum[a] + f * (self.cum[a + 1] - self.cum[a]))
         heading = float(self.headings[a] + f * (self.headings[a + 1] - self.headings[a]))
         left = np.array([-math.sin(heading), math.cos(heading)])
-        return s, float(np.dot(xy - q, left)), wrap(heading), math.sqrt(best[0])
+        return s, float(np.dot(xy - q, left)), wrap_angle(heading), math.sqrt(best[0])
 
 
 class LaneGraph:
@@ -164,7 +159,7 @@ class LaneGraph:
         best = None
         for seg in self.by_tile.get(self.tile_of(xy), ()):
             s, offset, lane_heading, dist = seg.closest(xy)
-            error = wrap(heading - lane_heading)
+            error = wrap_angle(heading - lane_heading)
             if abs(error) > math.radians(80):
                 continue
             score = dist + 0.05 * abs(error)

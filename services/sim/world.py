@@ -21,7 +21,8 @@ from services.sim.camera import CameraModel
 from services.sim.kinematics import WheelModel
 from services.sim.leader import LeaderConfig, ScriptedLeader
 from services.sim.marker import MarkerSpec
-from services.sim.route import LaneGraph, Path, RouteError, is_intersection, plan, wrap
+from services.sim.route import LaneGraph, Path, RouteError, is_intersection, plan
+from shared.geometry import wrap_angle
 from services.sim.simulator import SimSetupError
 
 log = logging.getLogger("duckiefollow.sim")
@@ -181,7 +182,7 @@ class World:
         kind_after = self.graph.kinds.get(tile, "")
         if is_intersection(kind_before) and self._follower_entry is not None:
             entry_tile, entry_heading = self._follower_entry
-            change = wrap(self.sim.cur_angle - entry_heading)
+            change = wrap_angle(self.sim.cur_angle - entry_heading)
             turn = "LEFT" if change > math.pi / 4 else "RIGHT" if change < -math.pi / 4 else "STRAIGHT"
             self._events.append(schema.IntersectionEvent(robot="follower", kind="leave", tile=list(entry_tile),
                                                          turn=turn))
@@ -200,7 +201,7 @@ class World:
 
     def _follower_xy(self) -> tuple[np.ndarray, float]:
         p = self.sim.cur_pos
-        return np.array([p[0], -p[2]]), wrap(float(self.sim.cur_angle))
+        return np.array([p[0], -p[2]]), wrap_angle(float(self.sim.cur_angle))
 
     def follower_pose(self) -> schema.Pose2D:
         xy, theta = self._follower_xy()
@@ -208,7 +209,7 @@ class World:
 
     def leader_pose(self) -> schema.Pose2D:
         p = self.leader_bot.pos
-        return schema.Pose2D(x=float(p[0]), y=float(-p[2]), theta=wrap(self.leader_bot.angle))
+        return schema.Pose2D(x=float(p[0]), y=float(-p[2]), theta=wrap_angle(self.leader_bot.angle))
 
     def camera_info(self, seq: int = 0, stamp: float = 0.0) -> schema.CameraInfo:
         cam = self.camera
@@ -255,7 +256,7 @@ class World:
             seq=seq, stamp=float(sim.timestamp),
             follower=self.follower_pose(), leader=self.leader_pose(),
             leader_distance_m=float(np.linalg.norm(to_marker)), leader_bearing_rad=bearing,
-            leader_yaw_rad=wrap(self.leader_bot.angle - heading),
+            leader_yaw_rad=wrap_angle(self.leader_bot.angle - heading),
             leader_visible=box is not None,
             leader_box=schema.Box(x0=box[0], y0=box[1], x1=box[2], y1=box[3], label="duckiebot") if box else None,
             marker_visible=marker_visible,

@@ -7,7 +7,6 @@ no Zenoh, so it can be tested on one image. The node does the rest.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable, Optional, Protocol
 
@@ -85,8 +84,6 @@ class Estimator(Protocol):
         """Forget history (a new episode, a jump back in time)."""
 
 
-def wrap_angle(angle: float) -> float:
-    return math.atan2(math.sin(angle), math.cos(angle))
 
 
 def _make_aruco(params: dict) -> Estimator:
