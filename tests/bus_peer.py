@@ -2,7 +2,6 @@
 message type (and some garbage) on its registered key, a few times over."""
 
 import argparse
-import time
 
 from shared import bus, keys, schema
 from tests.samples import examples

@@ -10,7 +10,6 @@ import pytest
 import yaml
 
 from shared import keys, recording, schema
-from tests.samples import examples
 from tools import compose, process_table
 
 

@@ -18,7 +18,7 @@ from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
 from services.planner.odometry import Actuator, Odometry
 from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
 from services.planner.trail import LeaderTrail
-from services.planner.turns import LEFT, RIGHT, STRAIGHT, Path, PurePursuit, plan_through
+from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, plan_through
 from services.planner.odometry import Pose
 from shared import schema
 

@@ -20,7 +20,7 @@ from typing import Optional
 
 from services.planner.odometry import Actuator, Odometry, Pose
 from shared.geometry import wrap_angle
-from services.planner.turns import LEFT, RIGHT, STRAIGHT
+from services.planner.turns import LEFT, STRAIGHT
 from shared import schema
 
 TILE = 0.585

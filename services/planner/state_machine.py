@@ -11,7 +11,7 @@ safety events (stale inputs, a leader too close) always win.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Iterator, Optional
+from typing import Optional
 
 # --- states ------------------------------------------------------------------
 

@@ -3,7 +3,6 @@ a top-down view of a route. ``.venv-sim/bin/python -m services.sim.figures [OUTD
 
 from __future__ import annotations
 
-import math
 import sys
 from pathlib import Path
 

@@ -7,7 +7,6 @@ Pure: it moves an arc length along the path; the world puts the robot there.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional
 
 import numpy as np
 

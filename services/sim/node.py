@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Optional
 
 import cv2  # the sim environment's OpenCV 4.11
-import numpy as np
 
 from shared import keys, schema
 from shared.bus import Node, add_bus_args, setup_logging
@@ -389,15 +388,10 @@ def main(argv=None) -> int:
         if params["clock"] not in ("lockstep", "realtime"):
             raise ParamError(f"clock must be lockstep or realtime, got {params['clock']!r}")
         world_cfg, episode = world_configs(params)
-        from services.sim.route import RouteError
-        from services.sim.simulator import SimSetupError
         from services.sim.world import World
 
         world = World(world_cfg, episode)
-    except (ParamError, ValueError) as err:  # SimSetupError and RouteError are ValueError/RuntimeError kin
-        log.error("%s", err)
-        return 2
-    except RuntimeError as err:
+    except (ParamError, ValueError, RuntimeError) as err:  # RouteError is a ValueError, SimSetupError a RuntimeError
         log.error("%s", err)
         return 2
     with Node("sim", args) as node:

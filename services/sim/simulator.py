@@ -13,7 +13,6 @@ import io
 import logging
 import math
 import os
-from typing import Optional
 
 import numpy as np
 
