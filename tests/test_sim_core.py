@@ -61,6 +61,19 @@ def test_map_objects_land_where_the_map_puts_them(map_name):
 
 
 @pytest.mark.sim
+@pytest.mark.parametrize("map_name,route", [("regress_4way_adam", "random:6"), ("loop_obstacles", "none")])
+def test_routes_keep_clear_of_objects_the_map_puts_in_lanes(map_name, route):
+    # the premise: planned without the clearance, routes on these maps run into barriers, duckies, cones
+    through = run_check("obstacle_routes", map_name, 4, 0, route)
+    assert min(through["closest_m"]) < 0.05, through
+    clear = run_check("obstacle_routes", map_name, 4, 0.11, route)
+    assert clear["blocked"] >= 2, clear
+    assert min(clear["closest_m"]) >= 0.11, clear  # no lane centre within half a robot plus margin
+    if route != "none":
+        assert all(len(r) >= 4 for r in clear["routes"]), clear  # still routes with turns
+
+
+@pytest.mark.sim
 def test_aruco_detects_the_leader_marker_when_truth_says_visible_within_1m():
     r = run_check("aruco", 900, timeout=150)
     assert r["visible"] >= 100, r

@@ -110,7 +110,8 @@ def world_configs(params: dict):
                         leader=leader, marker=marker, autopilot=autopilot)
     episode = EpisodeConfig(map_name=str(params["map"]), seed=int(params["seed"]), route=str(params["route"] or ""),
                             gap_m=float(params["gap_m"]), start=str(params["start"]),
-                            free_length_m=float(params["free_length_m"]))
+                            free_length_m=float(params["free_length_m"]),
+                            obstacle_clearance_m=float(params["obstacle_clearance_m"]))
     return world, episode
 
 

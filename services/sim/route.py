@@ -31,6 +31,28 @@ class RouteError(ValueError):
     """A route that cannot be driven on this map."""
 
 
+@dataclass(frozen=True)
+class Obstacle:
+    """A static map object's collision footprint: a convex polygon, planar frame."""
+
+    name: str  # e.g. "barrier at (1.60, -3.07)"
+    corners: np.ndarray  # (K, 2)
+
+
+def distance_to_polygon(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Distance from each point (N, 2) to a convex polygon (K, 2); 0 inside it."""
+    points = np.atleast_2d(np.asarray(points, dtype=float))
+    corners = np.asarray(corners, dtype=float)
+    edges = np.roll(corners, -1, axis=0) - corners
+    area2 = float(np.sum(corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1]))
+    inside = np.ones(len(points), dtype=bool)
+    nearest = np.full(len(points), np.inf)
+    for a, e in zip(corners, edges):
+        rel = points - a
+        inside &= np.sign(area2) * (e[0] * rel[:, 1] - e[1] * rel[:, 0]) >= 0.0
+        f = np.clip(rel @ e / max(float(e @ e), 1e-12), 0.0, 1.0)
+        nearest = np.minimum(nearest, np.linalg.norm(rel - f[:, None] * e, axis=1))
+    return np.where(inside, 0.0, nearest)
 
 
 def planar(points3) -> np.ndarray:
@@ -143,9 +165,53 @@ class LaneGraph:
             gaps = np.linalg.norm(starts - seg.end, axis=1)
             self._next[id(seg)] = [self.segments[k] for k in np.flatnonzero(gaps < JOIN_TOL * tile_size)
                                    if self.segments[k].tile != seg.tile]
+        self.blocked: dict[int, Obstacle] = {}  # id(segment) -> the object in its way
+        self._dead: set[int] = set()  # blocked, or every way on from it ends at a blocked one
 
     def successors(self, seg: Segment) -> list[Segment]:
         return self._next[id(seg)]
+
+    def block(self, obstacles: Sequence[Obstacle], clearance_m: float) -> None:
+        """Mark the lanes that static objects stand in: a robot on the lane centre would pass
+        closer than ``clearance_m`` (half its width plus a margin) to the object's footprint.
+
+        A lane is *dead* when it is blocked or when every way on from it reaches a blocked lane
+        before it can turn away: routes and starts keep off dead lanes, so a scripted leader
+        never drives through a barrier (the follower has no obstacle avoidance; it follows)."""
+        self.blocked = {}
+        for seg in self.segments:
+            for obstacle in obstacles:
+                if float(distance_to_polygon(seg.points, obstacle.corners).min()) < clearance_m:
+                    self.blocked[id(seg)] = obstacle
+                    break
+        dead = set(self.blocked)
+        changed = True
+        while changed:  # the greatest set of lanes from which some way on never meets a blocked one
+            changed = False
+            for seg in self.segments:
+                ways_on = self.successors(seg)  # a lane that simply ends is the route's problem, not ours
+                if id(seg) not in dead and ways_on and all(id(n) in dead for n in ways_on):
+                    dead.add(id(seg))
+                    changed = True
+        self._dead = dead
+
+    def drivable(self, seg: Segment) -> bool:
+        """Not blocked, and some way on from it stays clear."""
+        return id(seg) not in self._dead
+
+    def blocker(self, seg: Segment) -> Optional[Obstacle]:
+        """The object that blocks this lane or, for a dead lane, the first one every way on meets."""
+        seen, frontier = set(), [seg]
+        while frontier:
+            nxt = []
+            for s in frontier:
+                if id(s) in self.blocked:
+                    return self.blocked[id(s)]
+                if id(s) not in seen:
+                    seen.add(id(s))
+                    nxt.extend(self.successors(s))
+            frontier = nxt
+        return None
 
     def tile_of(self, xy: np.ndarray) -> tuple[int, int]:
         """Tile indices (i, j) of a planar point (j grows with -y, as the map rows)."""
@@ -263,6 +329,7 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
                 break
             tail -= 1
         options = graph.successors(segments[-1])
+        clear = [seg for seg in options if graph.drivable(seg)]
         if tail is not None and any(seg.in_intersection for seg in options):
             if tail_m >= min_tail_m:
                 break  # the tail ends at the next stop line: never half an intersection
@@ -272,22 +339,33 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
                 raise RouteError(f"the lane ends at tile {segments[-1].tile} before the route's "
                                  f"{len(turns) + 1}th turn")
             break
+        if not clear:
+            obstacle = graph.blocker(options[0])
+            raise RouteError(f"the lane from tile {segments[-1].tile} is blocked by "
+                             f"{obstacle.name if obstacle else 'a static object'}")
         if len(options) == 1:
             nxt = options[0]
         else:
             legal = {seg.turn: seg for seg in options}
+            open_ = {seg.turn: seg for seg in clear}
             if len(turns) < total_turns:
                 if wanted is None:
-                    turn = sorted(legal)[int(rng.integers(len(legal)))]
+                    turn = sorted(open_)[int(rng.integers(len(open_)))]
                 else:
                     turn = wanted[len(turns)]
                     if turn not in legal:
                         raise RouteError(
                             f"turn {len(turns) + 1} of the route is {turn}, but at intersection tile "
                             f"{options[0].tile} the legal turns are {', '.join(sorted(legal))}")
+                    if turn not in open_:
+                        obstacle = graph.blocker(legal[turn])
+                        raise RouteError(
+                            f"turn {len(turns) + 1} of the route is {turn} at intersection tile {options[0].tile}, "
+                            f"but that way is blocked by {obstacle.name if obstacle else 'a static object'}; "
+                            f"open turns there: {', '.join(sorted(open_))}")
             else:  # past the route (free driving): straight where it can
-                turn = "STRAIGHT" if "STRAIGHT" in legal else sorted(legal)[int(rng.integers(len(legal)))]
-            nxt = legal[turn]
+                turn = "STRAIGHT" if "STRAIGHT" in open_ else sorted(open_)[int(rng.integers(len(open_)))]
+            nxt = open_[turn]
             turns.append(turn)
         segments.append(nxt)
         length += nxt.length

@@ -124,6 +124,19 @@ class DuckietownSim(gd.Simulator):
         self.state = get_DB18_nominal(delay=DYNAMICS_DELAY_S).initialize(c0=(q, v0), t0=0)
         self.speed = 0.0
 
+    def static_footprints(self) -> list[tuple[str, np.ndarray]]:
+        """(name, planar (4, 2) corners) of every object the follower can collide with and that
+        does not move: what a route must keep clear of. The leader is not among them."""
+        out = []
+        for obj in self.objects:
+            if not getattr(obj, "static", False) or getattr(obj, "kind", "") == "trafficlight":
+                continue  # the simulator checks exactly these (Simulator.interpret_object)
+            corners = np.asarray(obj.obj_corners, dtype=float)  # (4, 2) as (x, z)
+            planar_corners = np.stack([corners[:, 0], -corners[:, 1]], axis=1)
+            centre = planar_corners.mean(axis=0)
+            out.append((f"{obj.kind} at ({centre[0]:.2f}, {centre[1]:.2f})", planar_corners))
+        return out
+
     def ego_corners(self) -> np.ndarray:
         return gd.get_agent_corners(self.cur_pos, self.cur_angle)
 

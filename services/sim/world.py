@@ -21,7 +21,7 @@ from services.sim.camera import CameraModel
 from services.sim.kinematics import WheelModel
 from services.sim.leader import LeaderConfig, ScriptedLeader
 from services.sim.marker import MarkerSpec
-from services.sim.route import LaneGraph, Path, RouteError, is_intersection, plan
+from services.sim.route import LaneGraph, Obstacle, Path, RouteError, is_intersection, plan
 from shared.geometry import wrap_angle
 from services.sim.simulator import SimSetupError
 
@@ -39,6 +39,9 @@ class EpisodeConfig:
     gap_m: float = 0.5  # follower camera to leader rear, along the lane
     start: str = "auto"  # auto | "i,j" (a straight tile) | "x,y,theta" (planar pose)
     free_length_m: float = 20.0  # path length when the route has no turns
+    # Routes keep off lanes where a static object stands closer than this to the lane centre
+    # (half the robot's 0.15 m width plus a margin); 0 lets them drive through.
+    obstacle_clearance_m: float = 0.11
 
 
 @dataclass(frozen=True)
@@ -83,6 +86,9 @@ class World:
         sim.seed(episode.seed)
         sim.reset()
         graph = LaneGraph(sim.drivable_tiles, sim.road_tile_size)
+        if episode.obstacle_clearance_m > 0:
+            graph.block([Obstacle(name, corners) for name, corners in sim.static_footprints()],
+                        episode.obstacle_clearance_m)
         streams = np.random.SeedSequence(episode.seed).spawn(4)
         start_rng, route_rng, leader_rng, auto_rng = (np.random.default_rng(s) for s in streams)
         start_seg, start_s = self._start(graph, episode.start, start_rng)
@@ -111,11 +117,13 @@ class World:
             raise SimSetupError(f"start pose {self.follower_pose()} is off the road")
 
     def _start(self, graph: LaneGraph, start: str, rng: np.random.Generator):
-        candidates = [seg for seg in graph.segments if seg.kind == "straight"]
+        candidates = [seg for seg in graph.segments if seg.kind == "straight" and graph.drivable(seg)]
         if not candidates:
-            candidates = [seg for seg in graph.segments if not seg.in_intersection]
+            candidates = [seg for seg in graph.segments if not seg.in_intersection and graph.drivable(seg)]
         if not candidates:
-            raise SimSetupError("this map has no lane outside intersections to start in")
+            raise SimSetupError("this map has no lane outside intersections to start in that static objects "
+                                f"leave clear ({len(graph.blocked)} lanes blocked; obstacle_clearance_m 0 "
+                                "drives through them)")
         parts = [p for p in start.replace(" ", "").split(",") if p] if start and start != "auto" else []
         if not parts:
             seg = candidates[int(rng.integers(len(candidates)))]
@@ -131,6 +139,7 @@ class World:
                 good = ", ".join(f"{s.tile[0]},{s.tile[1]}" for s in candidates[:8:2])
                 raise SimSetupError(f"start tile {tile} is not a lane tile outside an intersection "
                                     f"(off the road or in an intersection); try e.g. {good}")
+            on_tile.sort(key=lambda seg: not graph.drivable(seg))  # a clear lane first, if the tile has one
             return on_tile[0], 0.25 * on_tile[0].length
         if len(numbers) == 3:
             xy, theta = np.array(numbers[:2]), numbers[2]
