@@ -279,6 +279,7 @@ class GroundTruth(Stamped, kw_only=True):
     follower_speed_mps: float = 0.0
     leader_speed_mps: float = 0.0
     route_done: bool = False  # the leader has driven its whole route and stopped
+    collision_with: str = ""  # what the follower touches while ``collision`` ("leader", "barrier at (x, y)")
 
 
 class EpisodeEvent(Stamped, kw_only=True):

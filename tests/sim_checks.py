@@ -85,7 +85,13 @@ def check_leader_collision_box() -> dict:
     w.leader_bot.set_pose(pos + 0.15 * np.array([math.cos(a), 0, -math.sin(a)]), a)
     touching = w.sim.ego_collides()
     gt = w.truth()
-    return dict(before=before, touching=touching, truth_collision=gt.collision)
+    # and a static object: put the follower on regress_4way_adam's barrier in the lane of tile (2, 5)
+    w.reset(EpisodeConfig(map_name="regress_4way_adam", seed=0))
+    barrier = next(o for o in w.sim.objects if o.kind == "barrier" and w.sim.get_grid_coords(o.pos) == (2, 5))
+    w.sim.place_ego(barrier.pos, 0.0)
+    static = w.truth()
+    return dict(before=before, touching=touching, truth_collision=gt.collision, with_=gt.collision_with,
+                static_collision=static.collision, static_with=static.collision_with)
 
 
 def check_aruco(frames: int) -> dict:

@@ -45,7 +45,9 @@ def test_lane_offset_matches_gym_duckietown_on_plain_tiles():
 @pytest.mark.sim
 def test_leader_collision_box_moves_with_it():
     r = run_check("collision_box")
-    assert r == dict(before=False, touching=True, truth_collision=True)
+    assert r["static_with"].startswith("barrier at (1."), r  # the summary and the log name what was hit
+    assert r == dict(before=False, touching=True, truth_collision=True, with_="leader",
+                     static_collision=True, static_with=r["static_with"])
 
 
 @pytest.mark.sim

@@ -30,3 +30,17 @@ def test_turns_agreement_collisions_and_gap_band():
     d = s.as_dict()
     assert d["leader_turns"] == ["LEFT", "RIGHT"] and d["turns_agreed"] == 1
     assert "turns agreed 1/2" in s.text()
+
+
+def test_each_collision_onset_names_what_was_hit_and_where():
+    s = EpisodeSummary(warmup_s=0.0)
+    hit = dict(collision=True)
+    frames = [truth(0, 0.45), truth(1, 0.45, **hit), truth(2, 0.45, **hit), truth(3, 0.45), truth(4, 0.45, **hit)]
+    frames[1].collision_with = frames[2].collision_with = "barrier at (1.60, -3.07)"
+    frames[1].tile = frames[2].tile = [2, 5]
+    frames[4].collision_with, frames[4].tile = "leader", [3, 5]
+    lines = [line for f in frames for line in s.add(f)]
+    assert lines == ["COLLISION 1: follower touches barrier at (1.60, -3.07) on tile (2, 5) at t 0.0 s",
+                     "COLLISION 2: follower touches leader on tile (3, 5) at t 0.1 s"]
+    assert s.as_dict()["collided_with"] == ["t 0.0 s, tile (2, 5): barrier at (1.60, -3.07)",
+                                            "t 0.1 s, tile (3, 5): leader"]

@@ -250,8 +250,9 @@ class SimService:
         for line in lines:
             log.info("%s", line)
         if self.montage is not None and (lines or seq == 0):
-            what = "start" if seq == 0 else lines[-1].split(",")[0].replace("intersection ", "#").replace(
-                " done: follower", "")
+            last = lines[-1] if lines else ""
+            what = ("start" if seq == 0 else "COLLISION" if last.startswith("COLLISION") else
+                    last.split(",")[0].replace("intersection ", "#").replace(" done: follower", ""))
             self.montage.add(world, rgb, f"{what}  t {truth.stamp:.0f} s  gap {truth.leader_distance_m:.2f} m")
         return truth
 
@@ -259,7 +260,7 @@ class SimService:
         for ev in truth.events:
             self._event("intersection", f"{ev.robot} {ev.kind} tile {ev.tile[0]},{ev.tile[1]} {ev.turn}".strip())
         if truth.collision and not self._collided:
-            self._event("collision", f"follower at {truth.follower}")
+            self._event("collision", f"follower at {truth.follower} touches {truth.collision_with or '?'}")
         if truth.off_road and not self._off_road:
             self._event("off_road", f"follower at {truth.follower}")
         self._collided, self._off_road = truth.collision, truth.off_road

@@ -49,7 +49,7 @@ def _quiet_import():
 gd = _quiet_import()
 from duckietown_world.resources import list_maps2  # noqa: E402  (after the quiet import)
 from duckietown_world.world_duckietown.pwm_dynamics import get_DB18_nominal  # noqa: E402
-from gym_duckietown.collision import generate_corners, generate_norm  # noqa: E402
+from gym_duckietown.collision import generate_corners, generate_norm, intersects  # noqa: E402
 from gym_duckietown.objects import DuckiebotObj  # noqa: E402
 
 CAMERA_FORWARD_M = gd.CAMERA_FORWARD_DIST
@@ -142,6 +142,21 @@ class DuckietownSim(gd.Simulator):
 
     def ego_collides(self) -> bool:
         return bool(self._collision(self.ego_corners()))
+
+    def ego_collision_with(self) -> str:
+        """What the follower's box touches: "leader", "<kind> at (x, y)" (planar), or ""."""
+        corners = self.ego_corners()
+        norm = generate_norm(corners)
+        for obj in self.objects:
+            if isinstance(obj, LeaderBot):
+                if obj.check_collision(corners, norm):
+                    return "leader"
+            elif getattr(obj, "static", False) and getattr(obj, "kind", "") != "trafficlight":
+                if intersects(corners, obj.obj_corners.T[None], norm, obj.obj_norm[None]):
+                    return f"{obj.kind} at ({obj.pos[0]:.2f}, {-obj.pos[2]:.2f})"
+            elif obj.check_collision(corners, norm):
+                return f"{getattr(obj, 'kind', 'object')} at ({obj.pos[0]:.2f}, {-obj.pos[2]:.2f})"
+        return ""
 
     def ego_off_road(self) -> bool:
         """True when the body centre or a wheel or the nose leaves drivable tiles."""

@@ -32,6 +32,7 @@ class EpisodeSummary:
     gap_frames: int = 0
     gap_in_band_frames: int = 0
     route_done: bool = False
+    collided_with: list[str] = field(default_factory=list)  # one "t 12.3 s, tile (2, 5): barrier at (..)" per onset
     _collided: bool = False
     _off: bool = False
 
@@ -53,6 +54,10 @@ class EpisodeSummary:
                              f"({'agreed' if ev.turn == lead else 'DISAGREED'}), gap {truth.leader_distance_m:.2f} m")
         if truth.collision and not self._collided:
             self.collisions += 1
+            what = getattr(truth, "collision_with", "") or "?"
+            tile = tuple(truth.tile) if truth.tile else "?"
+            self.collided_with.append(f"t {truth.stamp:.1f} s, tile {tile}: {what}")
+            lines.append(f"COLLISION {self.collisions}: follower touches {what} on tile {tile} at t {truth.stamp:.1f} s")
         self.collision_frames += int(bool(truth.collision))
         if truth.off_road and not self._off:
             self.off_road += 1

@@ -260,6 +260,7 @@ class World:
             t = sim._get_tile(*tile)
             tile_kind = t["kind"] if t else ""
         events, self._events = self._events, []
+        collision = sim.ego_collides()
         leader_seg = self.path.segments[self.path.index_at(self.leader.s)]
         return schema.GroundTruth(
             seq=seq, stamp=float(sim.timestamp),
@@ -277,7 +278,8 @@ class World:
             tile=[int(tile[0]), int(tile[1])], tile_kind=tile_kind,
             follower_in_intersection=is_intersection(tile_kind),
             leader_in_intersection=leader_seg.in_intersection,
-            collision=sim.ego_collides(), off_road=sim.ego_off_road(),
+            collision=collision, collision_with=sim.ego_collision_with() if collision else "",
+            off_road=sim.ego_off_road(),
             follower_speed_mps=float(sim.speed), leader_speed_mps=float(self.leader.v),
             route_done=self.leader.done,
             events=events,
