@@ -70,6 +70,37 @@ def test_no_stop_line_on_an_open_road(detector, row):
     assert run(detector, row)[0].stop_line is None
 
 
+@pytest.mark.parametrize("row", frames("red_object"))
+def test_a_red_object_on_the_road_is_not_a_stop_line(detector, row):
+    # a parked red duckiebot's lower edge is a near-horizontal red edge across the lane; only the
+    # depth test (paint is a thin strip of even depth) tells it from a stop line
+    det, _ = run(detector, row)
+    assert len(det.red_segments) > 0  # the red edges are there
+    assert det.stop_line is None
+
+
+def test_the_depth_test_tells_a_painted_strip_from_a_standing_object(detector):
+    row = next(r for r in FRAMES if r["role"] == "stop")
+    cam = Camera.from_info(SimpleNamespace(**row["camera"])).scaled(0.5, 0.5)
+    distance = 0.25
+    edge = int(round(cam.row_at_distance(distance)))
+    depth = int(round(edge - cam.row_at_distance(distance + detector.p["red"]["strip_m"])))
+    line = np.array([[60.0, edge], [260.0, edge]])
+    strip = np.zeros((cam.height, cam.width), np.uint8)
+    strip[edge - depth + 1:edge + 1, 40:280] = 255
+    assert detector._flat_strip(strip, line, distance, cam)
+    tall = np.zeros_like(strip)
+    tall[edge - 6 * depth:edge + 1, 40:280] = 255  # red far above the edge: a body, not paint
+    assert not detector._flat_strip(tall, line, distance, cam)
+    ragged = strip.copy()
+    for k, col in enumerate(range(40, 280, 20)):
+        ragged[edge - (k % 3 + 1) * depth:edge + 1, col:col + 20] = 255  # depth jumping from column to column
+    assert not detector._flat_strip(ragged, line, distance, cam)
+    holes = strip.copy()
+    holes[:, 60:200] = 0  # most columns have no red at the edge
+    assert not detector._flat_strip(holes, line, distance, cam)
+
+
 @pytest.mark.parametrize("row", frames("off_road"))
 def test_no_road_gives_no_estimate(detector, row):
     det, _ = run(detector, row)

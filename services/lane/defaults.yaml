@@ -35,6 +35,15 @@ red:
   max_distance_m: 0.8     # a stop line farther than this is not reported
   min_lane_overlap_m: 0.05  # the line must cross this much of our own lane (not the opposite one)
   merge_m: 0.03           # red edges this close to the closest one are the same stop line
+  # A stop line is paint: along its near edge the red above it is a strip's depth, even from
+  # column to column. The lower edge of a red object standing on the road is not (detector._flat_strip).
+  strip_m: 0.035          # the strip's width on the floor as the red mask sees it (sim frames: 0.033-0.037)
+  depth_columns: 7        # columns sampled along the near edge
+  min_depth_share: 0.7    # ... this share of them must have red at the edge
+  min_depth_ratio: 0.5    # median depth within these multiples of the strip's depth there
+  max_depth_ratio: 1.6
+  max_depth_spread: 0.3   # depth range (one odd column dropped) at most this share of the median
+  depth_slack_px: 2       # plus this many processing pixels in each test (blur, morphology)
 
 lane:
   # Where the markings lie relative to the right-lane centre (+ left), measured on

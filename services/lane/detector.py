@@ -257,12 +257,48 @@ class LaneDetector:
                 break
             same = cand & (np.abs(dist - dist[i]) <= rp["merge_m"])
             overlap = min(hi[same].max(), lane["yellow_m"]) - max(lo[same].min(), lane["white_inner_m"])
-            if overlap >= rp["min_lane_overlap_m"]:
-                xs = np.concatenate((a[same, 0], b[same, 0]))
-                ends = np.concatenate((a[same], b[same]))
-                line = np.stack((ends[np.argmin(ends[:, 0])], ends[np.argmax(ends[:, 0])])) / scale
-                return segs, StopLine(float(np.median(dist[same])), float(xs.max() - xs.min()) / scale, line)
+            if overlap < rp["min_lane_overlap_m"]:
+                continue
+            ends = np.concatenate((a[same], b[same]))
+            near_line = np.stack((ends[np.argmin(ends[:, 0])], ends[np.argmax(ends[:, 0])]))
+            d = float(np.median(dist[same]))
+            if not self._flat_strip(mask, near_line - offset, d, cam):
+                continue  # the lower edge of something red that stands up (a duckiebot, a cone)
+            return segs, StopLine(d, float(near_line[1, 0] - near_line[0, 0]) / scale, near_line / scale)
         return segs, None
+
+    def _flat_strip(self, mask: np.ndarray, line: np.ndarray, distance_m: float, cam: Camera) -> bool:
+        """A stop line is paint on the floor: in every column along its near edge, the red
+        above the edge is as deep as a strip ``strip_m`` wide lying there, and the same depth
+        from column to column. The lower edge of something red that stands on the road (a
+        duckiebot, a cone) has red of uneven depth, with gaps. ``line``: the near edge's ends,
+        mask pixels."""
+        rp = self.p["red"]
+        expected = cam.row_at_distance(distance_m) - cam.row_at_distance(distance_m + rp["strip_m"])
+        depths = []
+        columns = np.linspace(line[0, 0], line[1, 0], rp["depth_columns"] + 2)[1:-1]
+        for x in columns:
+            col = int(round(x))
+            f = (x - line[0, 0]) / max(line[1, 0] - line[0, 0], 1e-9)
+            row = int(round(line[0, 1] + f * (line[1, 1] - line[0, 1])))
+            if not 0 <= col < mask.shape[1]:
+                continue
+            red = mask[:, col] > 0
+            low = [r for r in range(min(row + 4, len(red) - 1), max(row - 5, -1), -1) if red[r]]
+            if not low:
+                continue  # no red at the edge in this column: a gap
+            top = low[0]
+            while top > 0 and red[top - 1]:
+                top -= 1
+            depths.append(low[0] - top + 1)
+        if len(depths) < rp["min_depth_share"] * len(columns):
+            return False
+        depths = np.sort(np.array(depths, dtype=float))
+        median, slack = float(np.median(depths)), rp["depth_slack_px"]
+        if not rp["min_depth_ratio"] * expected - slack <= median <= rp["max_depth_ratio"] * expected + slack:
+            return False
+        inner = depths[1:-1] if len(depths) > 3 else depths  # one odd column (a leader's wheel) is forgiven
+        return float(inner[-1] - inner[0]) <= rp["max_depth_spread"] * median + slack
 
 
 def _line_distance(p, a, b) -> np.ndarray:
