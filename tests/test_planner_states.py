@@ -203,3 +203,21 @@ def test_lane_watchdog_from_the_node_stops_and_lane_frames_resume():
 def test_readme_table_is_generated_from_the_table():
     readme = (Path(__file__).resolve().parent.parent / "services/planner/README.md").read_text()
     assert sm.markdown_table() in readme, "regenerate: python -m services.planner.state_machine"
+
+
+def test_a_stop_line_that_is_not_seen_again_while_it_should_be_is_dropped():
+    rig = Rig()
+    rig.run(1.0)
+    assert rig.p.state == sm.FOLLOWING
+    rig.stop_at = rig.p.odom.distance + 0.8  # something red 0.8 m ahead, seen for a few frames
+    rig.run(0.2)
+    assert rig.p.stop_line_remaining() is not None  # confirmed: three sightings
+    rig.stop_at = None  # ... and never seen again
+    rig.run(1.5)  # it would have been reached by now
+    assert rig.p.stop_line_remaining() is None
+    assert not any(dst in sm.MANOEUVRES or dst == sm.APPROACHING_INTERSECTION for _, _, dst in rig.history)
+
+
+def test_a_real_stop_line_is_kept_after_it_leaves_the_view_and_is_taken():
+    rig = drive_to(sm.GOING_STRAIGHT, "")  # seen from 0.8 m down to the camera's near edge, then counted down
+    assert rig.p.state == sm.GOING_STRAIGHT

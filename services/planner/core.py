@@ -192,6 +192,13 @@ class Planner:
         if sl is not None and self._remaining(sl) < -0.3:
             self.stop_line = None  # long passed without being taken (a false sighting): forget it
             return None
+        ip = self.p["intersection"]
+        if (sl is not None and self._remaining(sl) > ip["visible_m"]
+                and self.odom.distance - sl.at_distance > ip["unseen_m"]):
+            # Still far enough ahead that the camera must see it, yet not seen again for a while:
+            # it was something else (a red object), not paint. A real line comes back if it is one.
+            self.stop_line = None
+            return None
         if sl is None or sl.sightings < self.p["intersection"]["min_sightings"]:
             return None
         return self._remaining(sl)

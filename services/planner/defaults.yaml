@@ -55,6 +55,8 @@ intersection:
   approach_m: 0.60            # stop line (axle to line) within this -> APPROACHING_INTERSECTION
   min_sightings: 3            # frames a stop line must be seen before it counts (one false alarm is not a line)
   trigger_m: 0.05             # axle this far before the line -> start the manoeuvre
+  visible_m: 0.22             # the camera sees a stop line until the axle is this close to it ...
+  unseen_m: 0.12              # ... so one not seen again over this much driving, while farther, is dropped
   entry_offset_m: 0.0         # from the stop line to the start of the Bézier (the tile edge)
   entry_from_leader: true     # the path's entry pose from where the leader crossed the line (else the lane estimate)
   tile_m: 0.585
