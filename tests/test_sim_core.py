@@ -68,9 +68,9 @@ def test_routes_keep_clear_of_objects_the_map_puts_in_lanes(map_name, route):
     # the premise: planned without the clearance, routes on these maps run into barriers, duckies, cones
     through = run_check("obstacle_routes", map_name, 4, 0, route)
     assert min(through["closest_m"]) < 0.05, through
-    clear = run_check("obstacle_routes", map_name, 4, 0.11, route)
+    clear = run_check("obstacle_routes", map_name, 4, 0.13, route)
     assert clear["blocked"] >= 2, clear
-    assert min(clear["closest_m"]) >= 0.11, clear  # no lane centre within half a robot plus margin
+    assert min(clear["closest_m"]) >= 0.13, clear  # no lane centre within half a robot plus margin
     if route != "none":
         assert all(len(r) >= 4 for r in clear["routes"]), clear  # still routes with turns
 

@@ -6,7 +6,7 @@ route: "random:6"            # turns at intersections: e.g. LSRL, random:N, or "
 gap_m: 0.5                   # initial gap, follower camera to leader rear, along the lane
 start: auto                  # auto | "i,j" (a lane tile) | "x,y,theta" (planar pose, m and rad)
 free_length_m: 20.0          # route length when it has no turns
-obstacle_clearance_m: 0.11   # routes keep off lanes a static object stands this close to (m); 0 drives through
+obstacle_clearance_m: 0.13   # routes keep off lanes a static object stands this close to (m); 0 drives through
 clock: lockstep              # lockstep: wait for the Command answering each frame | realtime
 lockstep_timeout_s: 1.0      # lockstep: longest wait for that Command; then the robot stops for a frame
 stale_command_s: 0.25        # realtime: a Command older than this stops the robot

@@ -40,8 +40,8 @@ class EpisodeConfig:
     start: str = "auto"  # auto | "i,j" (a straight tile) | "x,y,theta" (planar pose)
     free_length_m: float = 20.0  # path length when the route has no turns
     # Routes keep off lanes where a static object stands closer than this to the lane centre
-    # (half the robot's 0.15 m width plus a margin); 0 lets them drive through.
-    obstacle_clearance_m: float = 0.11
+    # (half the robot's 0.15 m width plus 5.5 cm for its tracking error in turns); 0 drives through.
+    obstacle_clearance_m: float = 0.13
 
 
 @dataclass(frozen=True)
