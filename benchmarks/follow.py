@@ -117,7 +117,9 @@ def markdown(results: list[dict], args) -> str:
     no_int = sorted({r["map_name"] for r in results if r.get("no_intersections")})
     note = (f"\nMaps with no intersection on their roads (a free route, no turns; left out of the first two "
             f"rows): {', '.join(no_int)}.\n" if no_int else "")
-    return "\n".join(lines) + "\n" + note + "\nPer episode:\n\n" + "\n".join(rows) + "\n"
+    hits = [f"- {r['map_name']} seed {r['seed']}: {hit}" for r in results for hit in r.get("collided_with", [])]
+    hit_text = ("\nWhat the follower touched (from the sim's ground truth):\n\n" + "\n".join(hits) + "\n") if hits else ""
+    return "\n".join(lines) + "\n" + note + "\nPer episode:\n\n" + "\n".join(rows) + "\n" + hit_text
 
 
 def main(argv=None) -> int:
