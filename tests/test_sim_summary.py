@@ -44,3 +44,13 @@ def test_each_collision_onset_names_what_was_hit_and_where():
                      "COLLISION 2: follower touches leader on tile (3, 5) at t 0.1 s"]
     assert s.as_dict()["collided_with"] == ["t 0.0 s, tile (2, 5): barrier at (1.60, -3.07)",
                                             "t 0.1 s, tile (3, 5): leader"]
+
+
+def test_each_off_road_onset_is_a_progress_line_with_its_tile():
+    s = EpisodeSummary(warmup_s=0.0)
+    frames = [truth(0, 0.45), truth(30, 0.45), truth(31, 0.45), truth(60, 0.45)]
+    frames[1].off_road = frames[2].off_road = True
+    frames[1].tile = frames[2].tile = [4, 1]
+    lines = [line for f in frames for line in s.add(f)]
+    assert lines == ["OFF ROAD 1: follower left the road on tile (4, 1) at t 1.0 s"]
+    assert s.off_road == 1

@@ -251,7 +251,8 @@ class SimService:
             log.info("%s", line)
         if self.montage is not None and (lines or seq == 0):
             last = lines[-1] if lines else ""
-            what = ("start" if seq == 0 else "COLLISION" if last.startswith("COLLISION") else
+            alarm = last.startswith(("COLLISION", "OFF ROAD"))
+            what = ("start" if seq == 0 else last.split(":")[0] if alarm else
                     last.split(",")[0].replace("intersection ", "#").replace(" done: follower", ""))
             self.montage.add(world, rgb, f"{what}  t {truth.stamp:.0f} s  gap {truth.leader_distance_m:.2f} m")
         return truth

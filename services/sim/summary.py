@@ -61,6 +61,8 @@ class EpisodeSummary:
         self.collision_frames += int(bool(truth.collision))
         if truth.off_road and not self._off:
             self.off_road += 1
+            tile = tuple(truth.tile) if truth.tile else "?"
+            lines.append(f"OFF ROAD {self.off_road}: follower left the road on tile {tile} at t {truth.stamp:.1f} s")
         self._collided, self._off = bool(truth.collision), bool(truth.off_road)
         if truth.stamp >= self.warmup_s:
             self.gap_frames += 1
