@@ -21,10 +21,45 @@ from services.planner.trail import LeaderTrail
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, plan_through
 from services.planner.odometry import Pose
 from shared import schema
+from shared.geometry import wrap_angle
 
 ACTION_STATE = {LEFT: sm.TURNING_LEFT, RIGHT: sm.TURNING_RIGHT, STRAIGHT: sm.GOING_STRAIGHT}
 AT_LINE_EVENT = sm.AT_STOP_LINE
 RESUME_EVENT = sm.RESUME
+
+
+QUARTER = math.pi / 2
+
+
+def wrap_quarter(angle: float) -> float:
+    """An angle folded into [-pi/4, pi/4): directions a quarter turn apart count as the same."""
+    return (angle + QUARTER / 2) % QUARTER - QUARTER / 2
+
+
+@dataclass
+class RoadGrid:
+    """Duckietown's roads run along a square grid. In the odometry frame that grid has one
+    orientation, known up to a quarter turn and drifting only as slowly as the odometry's heading.
+    Averaging it over many good lane estimates on straight road gives every road's direction,
+    including the one at a stop line, where the lane lines end and single estimates go wrong.
+    The odometry starts on a straight lane, along it: the grid starts at 0."""
+
+    angle: float = 0.0  # in [-pi/4, pi/4)
+    centre: Optional[tuple[float, float, float]] = None  # (x, y, odometry distance): a lane-centre point
+
+    def fold_in(self, road_theta: float, weight: float) -> None:
+        self.angle = wrap_quarter(self.angle + weight * wrap_quarter(road_theta - self.angle))
+
+    def road(self, heading: float) -> float:
+        """The grid direction nearest ``heading``."""
+        return self.angle + round((heading - self.angle) / QUARTER) * QUARTER
+
+    def offset_of(self, x: float, y: float, road: float, now_distance: float, memory_m: float) -> Optional[float]:
+        """Lateral offset (+ left) of (x, y) from the last lane-centre point, if it is recent."""
+        if self.centre is None or now_distance - self.centre[2] > memory_m:
+            return None
+        cx, cy, _ = self.centre
+        return -(x - cx) * math.sin(road) + (y - cy) * math.cos(road)
 
 
 @dataclass
@@ -82,6 +117,7 @@ class Planner:
         self._too_close = False
         self._last_leader_seen: Optional[float] = None
         self._started_at: Optional[float] = None
+        self.grid = RoadGrid()  # the roads' directions in the odometry frame, from good lane estimates
         self.fired: list[tuple[str, str, str]] = []  # the last step's (from, event, to), for logs and tests
 
     # --- inputs that arrive between frames ----------------------------------
@@ -157,6 +193,7 @@ class Planner:
     # --- perception bookkeeping -------------------------------------------------
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
+        self._observe_road(lane, pose)
         if lane.valid or self.fsm.state in sm.MANOEUVRES or self.path is not None or self._trail_guides(pose):
             # Inside an intersection the path needs no lane; the clock starts again on the exit road.
             self._lane_invalid_since = None
@@ -179,6 +216,19 @@ class Planner:
             offset = lane.lateral_offset_m if lane.valid else 0.0
             self.detector.observe_stop_line(pose, remaining, heading, offset,
                                             same_as_last=self.stop_line.sightings > ip["min_sightings"], t=now)
+
+    def _observe_road(self, lane: schema.LaneEstimate, pose: Pose) -> None:
+        rp = self.p["road"]
+        good = (lane.valid and lane.status == "ok" and lane.confidence >= rp["min_confidence"]
+                and abs(lane.heading_rad) < rp["max_heading_rad"] and abs(self._last_cmd[1]) < rp["max_turn_radps"]
+                and (lane.stop_line_distance_m is None or lane.stop_line_distance_m > rp["min_stop_line_m"]))
+        if not good or self.fsm.state not in sm.IN_LANE or self.path is not None:
+            return  # in bends and intersections, and on weak estimates, the lane is not along the grid
+        road_theta = pose.theta - lane.heading_rad
+        self.grid.fold_in(road_theta, rp["weight"])
+        road = self.grid.road(road_theta)
+        d = lane.lateral_offset_m  # the lane centre is d to our right
+        self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), self.odom.distance)
 
     def _trail_guides(self, pose: Pose) -> bool:
         """The leader's trail reaches far enough ahead to steer by."""
@@ -272,6 +322,7 @@ class Planner:
             self.detector.line_passed()
             self._start_path(action, pose, lane, now)
         elif event == sm.EV_MANOEUVRE_DONE:
+            self.grid.centre = None  # a new street
             self.intersections_done += 1
             self.turns_taken.append(self.path.path.action if self.path else "?")
             self.cooldown_until_m = self.odom.distance + self.p["intersection"]["cooldown_m"]
@@ -286,9 +337,13 @@ class Planner:
     def _start_path(self, action: str, pose: Pose, lane: schema.LaneEstimate, now: float) -> None:
         ip = self.p["intersection"]
         rem = self.stop_line_remaining() or 0.0
-        heading = lane.heading_rad if lane.valid else 0.0
-        offset = lane.lateral_offset_m if lane.valid else 0.0
-        road = pose.theta - heading
+        # The road is the grid direction nearest our heading (we are within 45 degrees of it at a stop line,
+        # where the lane estimate itself is weakest); the lane centre is where good estimates last put it.
+        road = self.grid.road(pose.theta) if self.p["road"]["use_grid"] else pose.theta - (
+            lane.heading_rad if lane.valid else 0.0)
+        offset = self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
+        if offset is None:
+            offset = lane.lateral_offset_m if lane.valid else 0.0
         ahead = max(0.0, rem) + ip["entry_offset_m"]
         # The intersection frame: on the right-lane centre at the tile edge, along the road.
         ex = pose.x + ahead * math.cos(road) + offset * math.sin(road)
@@ -323,6 +378,11 @@ class Planner:
         if state == sm.MOVING_IN_LANE:
             v_target = min(v_target, sp["cruise_mps"]) if self.leader is None else v_target
         if state == sm.APPROACHING_INTERSECTION:
+            gp = self.p["gap"]
+            if self.leader is not None and self.leader.distance_m >= gp["target_m"] - gp["band_m"]:
+                # A leader turning in the intersection ahead brings its marker closer in a straight line,
+                # which reads as a leader slowing down; unless the gap is short, keep rolling to the line.
+                v_target = max(v_target, sp["approach_min_mps"])
             v_target = min(v_target, sp["approach_mps"])
         if state in sm.MANOEUVRES:
             v_target = min(v_target, sp["turn_mps"])
@@ -331,8 +391,14 @@ class Planner:
             kappa = self.path.curvature(pose)
             omega = clamp(v * kappa, -self.p["lane"]["omega_max"], self.p["lane"]["omega_max"])
             return v, omega
-        kappa = self._trail_curvature(pose) if self.p["trail"]["enabled"] else None
-        if kappa is not None:
+        virtual = self._approach_lane(pose) if state == sm.APPROACHING_INTERSECTION else None
+        kappa = self._trail_curvature(pose) if self.p["trail"]["enabled"] and virtual is None else None
+        if virtual is not None:
+            # The last stretch to a stop line is straight road along the grid. The leader's trail turns
+            # into the intersection there (following it would cut the corner before the line), and the
+            # lane estimate weakens as the lines end: steer on the remembered lane centre instead.
+            omega = self.lane_ctl.update(virtual[0], virtual[1], v, dt)
+        elif kappa is not None:
             # The leader's trail is the lane where it counts (curves); the PID only keeps its state warm.
             omega = v * kappa
             self.lane_ctl.reset()
@@ -342,6 +408,14 @@ class Planner:
             # No estimate this frame: hold the last yaw rate briefly (a dashed line's gap), decaying.
             omega = self._last_cmd[1] * 0.8
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
+
+    def _approach_lane(self, pose: Pose) -> Optional[tuple[float, float]]:
+        """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
+        if not self.p["road"]["approach_on_grid"]:
+            return None
+        road = self.grid.road(pose.theta)
+        offset = self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
+        return None if offset is None else (offset, wrap_angle(pose.theta - road))
 
     def _trail_curvature(self, pose: Pose) -> Optional[float]:
         """Pure pursuit on the trail from where we will be once the commands in flight have acted."""

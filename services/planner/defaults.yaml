@@ -23,6 +23,7 @@ speed:
   cruise_mps: 0.20            # MOVING_IN_LANE: lane following without the leader in view
   max_mps: 0.45               # cap on any forward command
   approach_mps: 0.25          # cap while approaching a stop line
+  approach_min_mps: 0.18      # ... and the least speed then, unless the gap is below the band
   turn_mps: 0.20              # cap inside the intersection
   accel_mps2: 1.0             # rate limits on the forward command (stops are immediate)
   decel_mps2: 2.0
@@ -67,6 +68,17 @@ intersection:
   lookahead_m: {LEFT: 0.15, RIGHT: 0.10, STRAIGHT: 0.20}
   default_action: STRAIGHT    # empty queue at the line and the leader not in view: this
   max_path_time_s: 8.0        # a manoeuvre that takes longer than this ends (odometry has drifted)
+
+road:
+  # The roads' grid in the odometry frame (core.RoadGrid): an intersection path is laid along it.
+  use_grid: true              # false: along our heading minus the lane estimate's heading at the line
+  weight: 0.2                # per good lane estimate (settles in about 15 frames of straight road)
+  min_confidence: 0.6         # lane estimates folded in: status ok, this confident ...
+  max_heading_rad: 0.35       # ... heading error below this ...
+  max_turn_radps: 0.5         # ... while we are not turning (bends are not along the grid) ...
+  min_stop_line_m: 0.35       # ... and no stop line this close (a cross street's lines skew the estimate)
+  memory_m: 0.5               # the lane centre from an estimate this recent places the path's entry
+  approach_on_grid: true      # APPROACHING_INTERSECTION steers on that lane centre along the grid road
 
 manoeuvre:
   turn_deg: 40.0              # leader heading change past the line that means LEFT/RIGHT
