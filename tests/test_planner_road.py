@@ -1,4 +1,4 @@
-"""The road grid (services/planner/core.RoadGrid) and what the planner does with it at a stop line."""
+"""The road grid (services/planner/road.py) and what the planner does with it at a stop line."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from services.planner import state_machine as sm
-from services.planner.core import Planner, RoadGrid, wrap_quarter
+from services.planner.core import Planner
+from services.planner.road import RoadGrid, wrap_quarter
 from services.planner.odometry import Pose
 from shared import schema
 from shared.params import load_params

@@ -20,46 +20,13 @@ from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
 from services.planner.trail import LeaderTrail
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, plan_through
 from services.planner.odometry import Pose
+from services.planner.road import RoadGrid
 from shared import schema
 from shared.geometry import wrap_angle
 
 ACTION_STATE = {LEFT: sm.TURNING_LEFT, RIGHT: sm.TURNING_RIGHT, STRAIGHT: sm.GOING_STRAIGHT}
 AT_LINE_EVENT = sm.AT_STOP_LINE
 RESUME_EVENT = sm.RESUME
-
-
-QUARTER = math.pi / 2
-
-
-def wrap_quarter(angle: float) -> float:
-    """An angle folded into [-pi/4, pi/4): directions a quarter turn apart count as the same."""
-    return (angle + QUARTER / 2) % QUARTER - QUARTER / 2
-
-
-@dataclass
-class RoadGrid:
-    """Duckietown's roads run along a square grid. In the odometry frame that grid has one
-    orientation, known up to a quarter turn and drifting only as slowly as the odometry's heading.
-    Averaging it over many good lane estimates on straight road gives every road's direction,
-    including the one at a stop line, where the lane lines end and single estimates go wrong.
-    The odometry starts on a straight lane, along it: the grid starts at 0."""
-
-    angle: float = 0.0  # in [-pi/4, pi/4)
-    centre: Optional[tuple[float, float, float]] = None  # (x, y, odometry distance): a lane-centre point
-
-    def fold_in(self, road_theta: float, weight: float) -> None:
-        self.angle = wrap_quarter(self.angle + weight * wrap_quarter(road_theta - self.angle))
-
-    def road(self, heading: float) -> float:
-        """The grid direction nearest ``heading``."""
-        return self.angle + round((heading - self.angle) / QUARTER) * QUARTER
-
-    def offset_of(self, x: float, y: float, road: float, now_distance: float, memory_m: float) -> Optional[float]:
-        """Lateral offset (+ left) of (x, y) from the last lane-centre point, if it is recent."""
-        if self.centre is None or now_distance - self.centre[2] > memory_m:
-            return None
-        cx, cy, _ = self.centre
-        return -(x - cx) * math.sin(road) + (y - cy) * math.cos(road)
 
 
 @dataclass

@@ -70,7 +70,7 @@ intersection:
   max_path_time_s: 8.0        # a manoeuvre that takes longer than this ends (odometry has drifted)
 
 road:
-  # The roads' grid in the odometry frame (core.RoadGrid): an intersection path is laid along it.
+  # The roads' grid in the odometry frame (road.RoadGrid): an intersection path is laid along it.
   use_grid: true              # false: along our heading minus the lane estimate's heading at the line
   weight: 0.2                # per good lane estimate (settles in about 15 frames of straight road)
   min_confidence: 0.6         # lane estimates folded in: status ok, this confident ...
