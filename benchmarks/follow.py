@@ -122,6 +122,20 @@ def markdown(results: list[dict], args) -> str:
     return "\n".join(lines) + "\n" + note + "\nPer episode:\n\n" + "\n".join(rows) + "\n" + hit_text
 
 
+NOTES_HEADING = "## Reading this table"
+
+
+def write_report(path: Path, generated: str) -> None:
+    """Write the generated tables; hand-written notes already in the file (from ``NOTES_HEADING`` on) are kept,
+    so a rerun refreshes the figures without losing what people wrote about them (check they still hold)."""
+    notes = ""
+    if path.exists():
+        old = path.read_text()
+        if NOTES_HEADING in old:
+            notes = "\n" + old[old.index(NOTES_HEADING):]
+    path.write_text(generated + notes)
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--maps", default=",".join(MAPS))
@@ -168,8 +182,10 @@ def main(argv=None) -> int:
               "tracker and planner as separate processes, lockstep, route `random:"
               f"{args.turns}` per map and seed, scored by the sim from ground truth (`services/sim/summary.py`). "
               "The planner never reads ground truth.\n\n"
-              f"Rerun: `.venv/bin/python benchmarks/follow.py` (about a minute or two per episode on 2 cores).\n\n")
-    Path(args.out).write_text(header + table)
+              f"Rerun: `.venv/bin/python benchmarks/follow.py` (about a minute or two per episode on 2 cores). "
+              f"A rerun rewrites the tables and keeps the notes from \"{NOTES_HEADING[3:]}\" on: check they still "
+              "hold.\n\n")
+    write_report(Path(args.out), header + table)
     print(f"wrote {args.out}")
     return 0
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from types import SimpleNamespace
 
-from benchmarks.follow import markdown, score
+from benchmarks.follow import NOTES_HEADING, markdown, score, write_report
 
 
 def summary(map_name, seed, leader, follower, collisions=0, band=0.9, hits=(), **extra):
@@ -38,3 +38,14 @@ def test_the_table_totals_and_names_what_was_hit():
     assert "| time with the gap in band (mean over episodes) | 80.0% | >= 85% | no |" in text  # over all three
     assert "- A seed 1: t 36.2 s, tile (1, 2): building at (1.44, -1.56)" in text
     assert "no intersection on their roads" in text and "loop" in text
+
+
+def test_a_rerun_refreshes_the_tables_and_keeps_the_notes(tmp_path):
+    report = tmp_path / "follow.md"
+    write_report(report, "# Follow benchmark\n\n| old table |\n")
+    assert report.read_text() == "# Follow benchmark\n\n| old table |\n"  # no notes yet: only the tables
+    report.write_text(report.read_text() + f"\n{NOTES_HEADING}\n\n- what a person wrote\n")
+    write_report(report, "# Follow benchmark\n\n| new table |\n")
+    text = report.read_text()
+    assert "| new table |" in text and "| old table |" not in text
+    assert text.endswith(f"{NOTES_HEADING}\n\n- what a person wrote\n")
