@@ -306,9 +306,11 @@ class Planner:
         rem = self.stop_line_remaining() or 0.0
         # The road is the grid direction nearest our heading (we are within 45 degrees of it at a stop line,
         # where the lane estimate itself is weakest); the lane centre is where good estimates last put it.
-        road = self.grid.road(pose.theta) if self.p["road"]["use_grid"] else pose.theta - (
-            lane.heading_rad if lane.valid else 0.0)
-        offset = self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
+        if self.p["road"]["use_grid"]:
+            road, offset = self._grid_lane(pose)
+        else:
+            road = pose.theta - (lane.heading_rad if lane.valid else 0.0)
+            offset = self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
         if offset is None:
             offset = lane.lateral_offset_m if lane.valid else 0.0
         ahead = max(0.0, rem) + ip["entry_offset_m"]
@@ -380,9 +382,13 @@ class Planner:
         """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
         if not self.p["road"]["approach_on_grid"]:
             return None
-        road = self.grid.road(pose.theta)
-        offset = self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
+        road, offset = self._grid_lane(pose)
         return None if offset is None else (offset, wrap_angle(pose.theta - road))
+
+    def _grid_lane(self, pose: Pose) -> tuple[float, Optional[float]]:
+        """The grid road nearest our heading, and our offset from the remembered lane centre (None: too old)."""
+        road = self.grid.road(pose.theta)
+        return road, self.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p["road"]["memory_m"])
 
     def _trail_curvature(self, pose: Pose) -> Optional[float]:
         """Pure pursuit on the trail from where we will be once the commands in flight have acted."""

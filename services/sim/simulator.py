@@ -129,12 +129,9 @@ class DuckietownSim(gd.Simulator):
         does not move: what a route must keep clear of. The leader is not among them."""
         out = []
         for obj in self.objects:
-            if not getattr(obj, "static", False) or getattr(obj, "kind", "") == "trafficlight":
-                continue  # the simulator checks exactly these (Simulator.interpret_object)
-            corners = np.asarray(obj.obj_corners, dtype=float)  # (4, 2) as (x, z)
-            planar_corners = np.stack([corners[:, 0], -corners[:, 1]], axis=1)
-            centre = planar_corners.mean(axis=0)
-            out.append((f"{obj.kind} at ({centre[0]:.2f}, {centre[1]:.2f})", planar_corners))
+            if _static_collidable(obj):
+                corners = np.asarray(obj.obj_corners, dtype=float)  # (4, 2) as (x, z)
+                out.append((_object_name(obj), np.stack([corners[:, 0], -corners[:, 1]], axis=1)))
         return out
 
     def ego_corners(self) -> np.ndarray:
@@ -148,14 +145,12 @@ class DuckietownSim(gd.Simulator):
         corners = self.ego_corners()
         norm = generate_norm(corners)
         for obj in self.objects:
-            if isinstance(obj, LeaderBot):
-                if obj.check_collision(corners, norm):
-                    return "leader"
-            elif getattr(obj, "static", False) and getattr(obj, "kind", "") != "trafficlight":
-                if intersects(corners, obj.obj_corners.T[None], norm, obj.obj_norm[None]):
-                    return f"{obj.kind} at ({obj.pos[0]:.2f}, {-obj.pos[2]:.2f})"
-            elif obj.check_collision(corners, norm):
-                return f"{getattr(obj, 'kind', 'object')} at ({obj.pos[0]:.2f}, {-obj.pos[2]:.2f})"
+            if _static_collidable(obj):
+                touches = intersects(corners, obj.obj_corners.T[None], norm, obj.obj_norm[None])
+            else:
+                touches = obj.check_collision(corners, norm)
+            if touches:
+                return "leader" if isinstance(obj, LeaderBot) else _object_name(obj)
         return ""
 
     def ego_off_road(self) -> bool:
@@ -165,6 +160,16 @@ class DuckietownSim(gd.Simulator):
         points = (pos, pos - 0.5 * ROBOT_WIDTH_M * right, pos + 0.5 * ROBOT_WIDTH_M * right,
                   pos + 0.5 * ROBOT_LENGTH_M * fwd)
         return not all(self._drivable_pos(p) for p in points)
+
+
+def _static_collidable(obj) -> bool:
+    """The objects the simulator checks as static collision boxes (Simulator.interpret_object)."""
+    return getattr(obj, "static", False) and getattr(obj, "kind", "") != "trafficlight"
+
+
+def _object_name(obj) -> str:
+    """ "barrier at (1.60, -3.07)": kind and planar position, for logs and route errors."""
+    return f"{getattr(obj, 'kind', 'object')} at ({obj.pos[0]:.2f}, {-obj.pos[2]:.2f})"
 
 
 class LeaderBot(DuckiebotObj):

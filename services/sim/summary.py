@@ -52,16 +52,15 @@ class EpisodeSummary:
                 lead = self.leader_turns[k - 1] if k <= len(self.leader_turns) else "?"
                 lines.append(f"intersection {k} done: follower {ev.turn or '?'}, leader {lead} "
                              f"({'agreed' if ev.turn == lead else 'DISAGREED'}), gap {truth.leader_distance_m:.2f} m")
+        tile = tuple(truth.tile) if truth.tile else "?"
         if truth.collision and not self._collided:
             self.collisions += 1
             what = getattr(truth, "collision_with", "") or "?"
-            tile = tuple(truth.tile) if truth.tile else "?"
             self.collided_with.append(f"t {truth.stamp:.1f} s, tile {tile}: {what}")
             lines.append(f"COLLISION {self.collisions}: follower touches {what} on tile {tile} at t {truth.stamp:.1f} s")
         self.collision_frames += int(bool(truth.collision))
         if truth.off_road and not self._off:
             self.off_road += 1
-            tile = tuple(truth.tile) if truth.tile else "?"
             lines.append(f"OFF ROAD {self.off_road}: follower left the road on tile {tile} at t {truth.stamp:.1f} s")
         self._collided, self._off = bool(truth.collision), bool(truth.off_road)
         if truth.stamp >= self.warmup_s:
