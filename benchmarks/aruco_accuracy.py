@@ -28,9 +28,9 @@ import numpy as np
 
 from services.tracker.aruco import ArucoEstimator
 from services.tracker.estimator import CameraModel
-from shared.images import to_bgr
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
+from shared.images import to_bgr
 from shared.recording import frames_with_truth
 
 GOALS = {"distance_cm": 2.0, "yaw_deg": 5.0, "bearing_deg": 2.0, "detection_rate": 0.95, "fps": 300.0}

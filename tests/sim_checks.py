@@ -76,7 +76,6 @@ def check_leader_collision_box() -> dict:
     """The leader's collision box moves with it: put it in the follower's face."""
     import numpy as np
 
-    from services.sim.autopilot import AutopilotConfig
     from services.sim.world import EpisodeConfig, World, WorldConfig
 
     w = World(WorldConfig(width=80, height=60), EpisodeConfig(seed=2, gap_m=0.5))

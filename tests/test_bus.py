@@ -111,6 +111,7 @@ def test_config_defaults_to_a_local_router_with_multicast_off(monkeypatch):
 
 def test_missing_config_file_is_a_clear_error(tmp_path):
     import argparse
+
     import pytest
 
     args = argparse.Namespace(connect=None, listen=None, mode="client", cfg=str(tmp_path / "nope.json5"), robot=None)

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
+from services.lane import overlay
 from services.lane.detector import LaneDetector
 from services.lane.ground import Camera
-from services.lane import overlay
 
 DATA = Path(__file__).parent / "data/lane"
 FRAMES = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()]

@@ -9,8 +9,8 @@ import pytest
 
 from services.planner import state_machine as sm
 from services.planner.core import Planner
-from services.planner.road import RoadGrid, wrap_quarter
 from services.planner.odometry import Pose
+from services.planner.road import RoadGrid, wrap_quarter
 from shared import schema
 from shared.params import load_params
 

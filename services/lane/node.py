@@ -18,7 +18,8 @@ import cv2
 
 from services.lane.detector import DEFAULTS, Detection, LaneDetector
 from services.lane.ground import Camera
-from shared import keys, params as params_mod, schema
+from shared import keys, schema
+from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
 from shared.images import FrameError, to_bgr
 

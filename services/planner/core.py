@@ -15,12 +15,11 @@ from typing import Iterable, Optional
 from services.planner import state_machine as sm
 from services.planner.control import GapController, LaneController, RateLimiter, clamp
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
-from services.planner.odometry import Actuator, Odometry
+from services.planner.odometry import Actuator, Odometry, Pose
+from services.planner.road import RoadGrid
 from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
 from services.planner.trail import LeaderTrail
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, plan_through
-from services.planner.odometry import Pose
-from services.planner.road import RoadGrid
 from shared import schema
 from shared.geometry import wrap_angle
 

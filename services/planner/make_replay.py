@@ -18,9 +18,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from services.planner import scenario as sc
 from services.planner.core import Planner
 from services.planner.node import DEFAULTS
-from services.planner import scenario as sc
 from shared import keys, schema
 from shared.params import load_params
 from shared.recording import RecordingWriter

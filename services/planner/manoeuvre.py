@@ -29,8 +29,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 from services.planner.odometry import Pose
-from shared.geometry import wrap_angle
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
+from shared.geometry import wrap_angle
 
 
 class ActionQueue:

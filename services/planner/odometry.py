@@ -10,9 +10,8 @@ from __future__ import annotations
 import copy
 import math
 from dataclasses import dataclass
+
 from shared.geometry import wrap_angle
-
-
 
 
 @dataclass

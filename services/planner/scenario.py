@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 from typing import Optional
 
 from services.planner.odometry import Actuator, Odometry, Pose
-from shared.geometry import wrap_angle
 from services.planner.turns import LEFT, STRAIGHT
 from shared import schema
+from shared.geometry import wrap_angle
 
 TILE = 0.585
 LANE_OFFSET = 0.117

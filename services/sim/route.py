@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Optional, Sequence
 
 import numpy as np
+
 from shared.geometry import wrap_angle
 
 INTERSECTION_KINDS = ("3way_left", "3way_right", "4way")

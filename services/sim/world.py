@@ -14,7 +14,6 @@ from typing import Optional
 
 import numpy as np
 
-from shared import schema
 from services.sim import simulator as simmod
 from services.sim.autopilot import Autopilot, AutopilotConfig
 from services.sim.camera import CameraModel
@@ -22,8 +21,9 @@ from services.sim.kinematics import WheelModel
 from services.sim.leader import LeaderConfig, ScriptedLeader
 from services.sim.marker import MarkerSpec
 from services.sim.route import LaneGraph, Obstacle, Path, RouteError, is_intersection, plan
-from shared.geometry import wrap_angle
 from services.sim.simulator import SimSetupError
+from shared import schema
+from shared.geometry import wrap_angle
 
 log = logging.getLogger("duckiefollow.sim")
 

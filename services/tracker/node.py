@@ -20,9 +20,10 @@ from typing import Optional
 import cv2
 
 from services.tracker.estimator import MODES, CameraModel, Estimator
-from shared.images import FrameError, to_bgr
-from shared import keys, params as params_mod, schema
+from shared import keys, schema
+from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
+from shared.images import FrameError, to_bgr
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
 
