@@ -27,9 +27,9 @@ import cv2
 import numpy as np
 
 from services.tracker.aruco import ArucoEstimator
-from services.tracker.estimator import CameraModel
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
+from shared.camera import Camera
 from shared.images import to_bgr
 from shared.recording import frames_with_truth
 
@@ -58,7 +58,7 @@ def _wrap_deg(rad: float) -> float:
 TIMING_FRAMES_PER_RECORDING = 200  # consecutive, so the search window behaves as live
 
 
-def evaluate(paths: list[Path], aruco_params: dict) -> tuple[list[Row], list[tuple[np.ndarray, CameraModel]]]:
+def evaluate(paths: list[Path], aruco_params: dict) -> tuple[list[Row], list[tuple[np.ndarray, Camera]]]:
     rows, frames = [], []
     for path in paths:
         estimator = ArucoEstimator.from_params(aruco_params)  # fresh history per episode
@@ -67,7 +67,7 @@ def evaluate(paths: list[Path], aruco_params: dict) -> tuple[list[Row], list[tup
             truth = frame.truth
             if truth is None or frame.info is None:
                 continue
-            bgr, camera = to_bgr(frame.image), CameraModel.from_info(frame.info)
+            bgr, camera = to_bgr(frame.image), Camera.from_info(frame.info)
             if kept < TIMING_FRAMES_PER_RECORDING:
                 frames.append((bgr, camera))
                 kept += 1

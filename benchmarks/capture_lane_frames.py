@@ -27,6 +27,8 @@ MAPS = ["ETH_large_intersect", "ETH_small_intersect", "loop_dyn_duckiebots", "lo
         "regress_4way_adam", "udem1"]
 STOP_LOOKAHEAD_M = 1.2
 
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))  # run as a script: shared/ lives there
+
 
 def quiet_import():
     """gym_duckietown prints on import and logs DEBUG; keep the capture readable."""
@@ -42,10 +44,10 @@ def quiet_import():
 
 def camera_info(env, sim_mod) -> dict:
     """The pinhole model the sim's OpenGL camera amounts to (gluPerspective, no distortion)."""
+    from shared.camera import intrinsics
+
     w, h = env.camera_width, env.camera_height
-    f = (h / 2.0) / math.tan(math.radians(env.cam_fov_y) / 2.0)
-    # Pixel centres: OpenGL's NDC 0 falls between pixels W/2-1 and W/2.
-    return dict(width=w, height=h, K=[f, 0.0, (w - 1) / 2.0, 0.0, f, (h - 1) / 2.0, 0.0, 0.0, 1.0], D=[],
+    return dict(width=w, height=h, K=[float(k) for k in intrinsics(w, h, env.cam_fov_y).ravel()], D=[],
                 camera_height_m=float(env.cam_height), camera_pitch_rad=math.radians(env.cam_angle[0]),
                 camera_forward_m=float(sim_mod.CAMERA_FORWARD_DIST))
 
@@ -136,7 +138,8 @@ def main(argv=None) -> int:
     parser.add_argument("--per-map", type=int, default=160)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--quality", type=int, default=90, help="JPEG quality")
-    parser.add_argument("--wrong-way-share", type=float, default=0.0, help="share of poses turned to face against the lane")
+    parser.add_argument("--wrong-way-share", type=float, default=0.0,
+                        help="share of poses turned to face against the lane")
     args = parser.parse_args(argv)
 
     import cv2
@@ -151,7 +154,8 @@ def main(argv=None) -> int:
                                     camera_width=640, camera_height=480, seed=args.seed, max_steps=10**9)
             env.reset()
             info = camera_info(env, sim_mod)
-            for k, pose in enumerate(sample_poses(env, sim_mod, rng, args.per_map, wrong_way_share=args.wrong_way_share)):
+            poses = sample_poses(env, sim_mod, rng, args.per_map, wrong_way_share=args.wrong_way_share)
+            for k, pose in enumerate(poses):
                 env.cur_pos, env.cur_angle = pose["pos"], pose["angle"]
                 rgb = env.render_obs()
                 name = f"{map_name}_{k:04d}.jpg"

@@ -26,8 +26,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from services.lane.detector import LaneDetector  # noqa: E402
-from services.lane.ground import Camera  # noqa: E402
+from services.lane.detector import DEFAULTS, LaneDetector  # noqa: E402
+from shared.camera import Camera  # noqa: E402
+from shared.params import load_params  # noqa: E402
 
 STOP_NEAR_M = 0.3  # the goal: detected within this distance of a stop line
 STOP_CLEAR_M = 0.5  # a frame with no stop line this close counts for false alarms
@@ -157,10 +158,14 @@ def markdown(r: dict, fps: float) -> str:
     goal = lambda ok: "yes" if ok else "**no**"  # noqa: E731
     lines = [
         "| measure | value | goal | met |", "|---|---|---|---|",
-        f"| median \\|lateral error\\| | {r['median_lateral_cm']:.2f} cm | ≤ 2 cm | {goal(r['median_lateral_cm'] <= 2)} |",
-        f"| median \\|heading error\\| | {r['median_heading_deg']:.2f}° | ≤ 3° | {goal(r['median_heading_deg'] <= 3)} |",
-        f"| stop line detected, in view and within {STOP_NEAR_M} m ({r['stop_near_frames']} frames) | {100 * r['stop_detection_rate']:.1f} % | ≥ 95 % | {goal(r['stop_detection_rate'] >= 0.95)} |",
-        f"| stop-line false alarms elsewhere ({r['stop_clear_frames']} frames) | {100 * r['stop_false_alarm_rate']:.1f} % | ≤ 2 % | {goal(r['stop_false_alarm_rate'] <= 0.02)} |",
+        f"| median \\|lateral error\\| | {r['median_lateral_cm']:.2f} cm | ≤ 2 cm | "
+        f"{goal(r['median_lateral_cm'] <= 2)} |",
+        f"| median \\|heading error\\| | {r['median_heading_deg']:.2f}° | ≤ 3° | "
+        f"{goal(r['median_heading_deg'] <= 3)} |",
+        f"| stop line detected, in view and within {STOP_NEAR_M} m ({r['stop_near_frames']} frames) | "
+        f"{100 * r['stop_detection_rate']:.1f} % | ≥ 95 % | {goal(r['stop_detection_rate'] >= 0.95)} |",
+        f"| stop-line false alarms elsewhere ({r['stop_clear_frames']} frames) | "
+        f"{100 * r['stop_false_alarm_rate']:.1f} % | ≤ 2 % | {goal(r['stop_false_alarm_rate'] <= 0.02)} |",
         f"| frames/s at 640×480, one core | {fps:.0f} | ≥ 200 | {goal(fps >= 200)} |",
         "", "| tile kind | frames | no estimate | median \\|lateral\\| | p90 \\|lateral\\| | median \\|heading\\| |",
         "|---|---|---|---|---|---|",
@@ -171,7 +176,8 @@ def markdown(r: dict, fps: float) -> str:
     lines.append(f"\nFacing against the lane ({r['wrong_way_frames']} frames): status wrong_way in "
                  f"{100 * r['wrong_way_flagged']:.0f} %, no pose given in {100 * r['wrong_way_no_estimate']:.0f} %. "
                  f"On-road frames with no estimate: {100 * r['no_estimate_on_road']:.0f} %.")
-    lines.append(f"Off-road frames ({r['off_road_frames']}) given no estimate: {100 * r['off_road_no_estimate']:.0f} %. "
+    lines.append(f"Off-road frames ({r['off_road_frames']}) given no estimate: "
+                 f"{100 * r['off_road_no_estimate']:.0f} %. "
                  f"Median stop-line distance error when detected: {r['stop_median_error_cm']:.1f} cm. "
                  f"Frames with the stop line already under the camera (not counted): {r['stop_under_camera_frames']}.")
     return "\n".join(lines)
@@ -187,7 +193,7 @@ def main(argv=None) -> int:
                         help="write the debug overlays of FRAME files (side by side) to OUT and exit")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
-    detector = LaneDetector()
+    detector = LaneDetector(load_params(DEFAULTS))
     if args.overlay:
         write_overlay(args.folder, detector, Path(args.overlay[0]), args.overlay[1:])
         return 0

@@ -100,7 +100,11 @@ def test_a_fronto_parallel_marker_still_gets_a_pose():
     assert cands[0].yaw_rad == pytest.approx(0.0, abs=1e-6)
 
 
-@pytest.mark.parametrize("distance, bearing, yaw", [(0.25, 0.0, 0.05), (0.45, 0.25, 0.6), (0.35, -0.1, -0.6), (0.8, -0.2, -0.1)])
+# The far pose is seen clearly obliquely: at 0.8 m a marker seen nearly square-on has
+# two IPPE yaws that pixel noise alone picks between (see pose.choose), and which one a
+# single frame gets then depends on where the marker falls in the pixel grid.
+@pytest.mark.parametrize("distance, bearing, yaw", [(0.25, 0.0, 0.05), (0.45, 0.25, 0.6), (0.35, -0.1, -0.6),
+                                                    (0.8, -0.2, 0.3)])
 def test_estimator_on_a_rendered_marker(distance, bearing, yaw):
     image = render_marker(CAMERA, distance, bearing, yaw, marker_id=0, drop_m=0.03)
     est = ArucoEstimator(marker_id=0, marker_size_m=SIZE).estimate(image, CAMERA, 0.0)

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from services.tracker.aruco import ArucoEstimator
-from services.tracker.estimator import CameraModel
 from services.tracker.node import DEFAULTS, FrameTracker
 from services.tracker.synthetic import marker_texture
 from shared import params, schema
+from shared.camera import Camera
 
 DATA = Path(__file__).parent / "data" / "aruco"
 INDEX = {f["name"]: f for f in json.loads((DATA / "frames.json").read_text())}
@@ -78,7 +78,7 @@ def paint_marker(image: np.ndarray, corners: np.ndarray, marker_id: int) -> np.n
 def test_distance_bearing_and_yaw_match_the_sims_truth(name):
     image, info, truth = load(name)
     assert truth.marker_visible
-    est = estimator().estimate(image, CameraModel.from_info(info), truth.stamp)
+    est = estimator().estimate(image, Camera.from_info(info), truth.stamp)
     d_tol, b_tol, y_tol = TOLERANCES[name]
     assert est.found, name
     assert est.distance_m == pytest.approx(truth.leader_distance_m, abs=d_tol)
@@ -92,7 +92,7 @@ def test_the_turning_frames_turn_the_right_way():
     # Sign conventions end to end: bearing and yaw positive to the LEFT.
     for name in ("near_turning", "mid_turning"):
         image, info, truth = load(name)
-        est = estimator().estimate(image, CameraModel.from_info(info), truth.stamp)
+        est = estimator().estimate(image, Camera.from_info(info), truth.stamp)
         assert abs(truth.leader_yaw_rad) > math.radians(20)
         assert np.sign(est.yaw_rad) == np.sign(truth.leader_yaw_rad), name
         assert np.sign(est.bearing_rad) == np.sign(truth.leader_bearing_rad), name
@@ -101,12 +101,12 @@ def test_the_turning_frames_turn_the_right_way():
 def test_no_marker_in_view_is_not_found():
     image, info, truth = load("no_marker")
     assert not truth.marker_visible
-    assert not estimator().estimate(image, CameraModel.from_info(info), truth.stamp).found
+    assert not estimator().estimate(image, Camera.from_info(info), truth.stamp).found
 
 
 def test_a_marker_with_another_id_is_ignored():
     image, info, truth = load("near_straight")
-    camera = CameraModel.from_info(info)
+    camera = Camera.from_info(info)
     swapped = paint_marker(image, np.asarray(truth.marker_corners), marker_id=7)
     assert not estimator().estimate(swapped, camera, truth.stamp).found
     # The painted marker is a real one: a tracker told to follow id 7 finds it where ours was.
@@ -116,7 +116,7 @@ def test_a_marker_with_another_id_is_ignored():
 
 def test_a_second_marker_with_another_id_does_not_move_the_estimate():
     image, info, truth = load("near_straight")
-    camera = CameraModel.from_info(info)
+    camera = Camera.from_info(info)
     decoy_corners = np.asarray(truth.marker_corners) + np.array([-160.0, 40.0])
     decoyed = paint_marker(image, decoy_corners, marker_id=11)
     alone = estimator().estimate(image, camera, truth.stamp)

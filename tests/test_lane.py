@@ -12,8 +12,9 @@ import numpy as np
 import pytest
 
 from services.lane import overlay
-from services.lane.detector import LaneDetector
-from services.lane.ground import Camera
+from services.lane.detector import DEFAULTS, LaneDetector
+from shared.camera import Camera
+from shared.params import load_params
 
 DATA = Path(__file__).parent / "data/lane"
 FRAMES = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()]
@@ -31,7 +32,7 @@ def frames(role, mark_known=False):
 
 @pytest.fixture(scope="module")
 def detector():
-    return LaneDetector()
+    return LaneDetector(load_params(DEFAULTS))
 
 
 def run(detector, row):

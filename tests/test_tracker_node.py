@@ -68,6 +68,9 @@ def test_two_named_trackers_answer_every_frame_with_its_seq(router, spawn):
         cam_pub = node.publisher(keys.CAMERA_INFO)
         img_pub = node.publisher(keys.CAMERA_IMAGE)
         wait_alive(node, ["front", "spare"], procs)
+        # A first frame answered means the CameraInfo sent before it had time to
+        # arrive too (two keys, no order between them): then the frames that count.
+        exchange(node, cam_pub, img_pub, targets, {6: blank})
         got = exchange(node, cam_pub, img_pub, targets, {7: marker, 8: blank})
 
     front = got.get(("front", 7))
@@ -96,7 +99,9 @@ def test_a_real_sim_frame_through_the_service(router, spawn):
         wait_alive(node, ["aruco"], [proc])
         got = None
         deadline = time.monotonic() + 10
-        while got is None and time.monotonic() < deadline:
+        # The first frame may beat the first CameraInfo to the tracker (two keys,
+        # two subscriptions), and that frame is rightly found=false: resend until found.
+        while (got is None or not got.found) and time.monotonic() < deadline:
             info_pub.put(info)
             img_pub.put(image(bgr, 1234))
             received = targets.recv(timeout=0.5)

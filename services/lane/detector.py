@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from services.lane import pose as lane_pose
-from services.lane.ground import Camera
+from shared.camera import Camera
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
 
@@ -55,11 +55,6 @@ class Detection:
     extra: dict = field(default_factory=dict)
 
 
-def load_defaults() -> dict:
-    from shared.params import load_params
-    return load_params(DEFAULTS)
-
-
 def _mask(hsv: np.ndarray, rng: dict) -> np.ndarray:
     m = cv2.inRange(hsv, np.array(rng["lower"], np.uint8), np.array(rng["upper"], np.uint8))
     if "lower2" in rng:
@@ -79,23 +74,24 @@ def _hough(edges: np.ndarray, h: dict) -> np.ndarray:
 
 
 class LaneDetector:
-    """Holds the parameters and the camera model; ``detect`` runs one frame."""
+    """Holds the parameters (``defaults.yaml``'s shape) and the camera model; ``detect`` runs one frame."""
 
-    def __init__(self, params: Optional[dict] = None):
-        self.p = params or load_defaults()
+    def __init__(self, params: dict):
+        self.p = params
         k = self.p["morphology"]["kernel_px"]
         self.kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
         self._camera_key = None
 
-    def _geometry(self, camera: Camera, width: int, height: int):
-        """The processing camera (resized) and crop row, cached per camera."""
+    def geometry(self, camera: Camera, width: int, height: int) -> tuple[Camera, float, int]:
+        """For a ``width`` x ``height`` frame from ``camera``: the processing camera
+        (shrunk to ``image.process_width``), the shrink factor and the crop row, cached."""
         key = (id(camera), width, height)
         if key != self._camera_key:
-            if (camera.width, camera.height) != (width, height):
-                camera = camera.scaled(width / camera.width, height / camera.height)
+            camera = camera.scaled_to(width, height)  # a resized stream
             s = self.p["image"]["process_width"] / width
             small = camera.scaled(s, s)
-            crop = int(np.clip(math.floor(small.row_at_distance(self.p["image"]["max_distance_m"])), 0, small.height - 8))
+            far_row = small.row_at_distance(self.p["image"]["max_distance_m"])
+            crop = int(np.clip(math.floor(far_row), 0, small.height - 8))
             self._camera_key, self._small, self._scale, self._crop = key, small, s, crop
         return self._small, self._scale, self._crop
 
@@ -103,7 +99,7 @@ class LaneDetector:
         t0 = time.perf_counter()
         p = self.p
         h, w = bgr.shape[:2]
-        cam, s, crop = self._geometry(camera, w, h)
+        cam, s, crop = self.geometry(camera, w, h)
         small = cv2.resize(bgr, (cam.width, cam.height), interpolation=cv2.INTER_AREA) if s != 1 else bgr
         hsv = cv2.cvtColor(small[crop:], cv2.COLOR_BGR2HSV)
         offset = np.array([0.0, crop])  # crop pixels -> processing pixels
@@ -164,7 +160,8 @@ class LaneDetector:
         centres, ground = centres[order], ground[order]
         gaps = np.linalg.norm(np.diff(ground, axis=0), axis=1)
         joined = gaps <= yp["max_join_m"]
-        segments = np.stack((centres[:-1][joined], centres[1:][joined]), axis=1) if len(centres) > 1 else np.zeros((0, 2, 2))
+        segments = (np.stack((centres[:-1][joined], centres[1:][joined]), axis=1) if len(centres) > 1
+                    else np.zeros((0, 2, 2)))
         # A dash joined to nothing may be a duckie; keep lone dashes only when they are all we have.
         in_segment = np.zeros(len(centres), bool)
         if len(centres) > 1:

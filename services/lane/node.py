@@ -17,10 +17,10 @@ from typing import Optional
 import cv2
 
 from services.lane.detector import DEFAULTS, Detection, LaneDetector
-from services.lane.ground import Camera
 from shared import keys, schema
 from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
+from shared.camera import Camera
 from shared.images import FrameError, to_bgr
 
 
@@ -54,7 +54,8 @@ class FrameLane:
     def on_image(self, image: schema.Image) -> schema.LaneEstimate:
         start = time.perf_counter()
         if self.camera is None:
-            return self._nothing(image, "no_camera_info", start, "no CameraInfo yet: publishing valid=false until it comes")
+            return self._nothing(image, "no_camera_info", start,
+                                 "no CameraInfo yet: publishing valid=false until it comes")
         try:
             bgr = to_bgr(image)
         except (FrameError, ValueError) as err:

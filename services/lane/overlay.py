@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 
 from services.lane.detector import Detection
-from services.lane.ground import Camera
+from shared.camera import Camera
 
 YELLOW, WHITE, RED = (0, 220, 255), (255, 255, 255), (0, 0, 255)
 INNER, OUTER = (80, 220, 80), (220, 120, 40)
@@ -59,7 +59,8 @@ def draw(bgr: np.ndarray, det: Detection, camera: Camera, params: dict) -> np.nd
             px = camera.to_image(_lane_curve(pose, off, params))
             if len(px) > 1:
                 cv2.polylines(img, [np.round(px).astype(np.int32)], False, FIT, 1, cv2.LINE_AA)
-    text = f"{pose.status}  e={100 * pose.lateral_m:+.1f}cm  phi={math.degrees(pose.heading_rad):+.1f}deg  conf={pose.confidence:.2f}"
+    text = (f"{pose.status}  e={100 * pose.lateral_m:+.1f}cm  phi={math.degrees(pose.heading_rad):+.1f}deg"
+            f"  conf={pose.confidence:.2f}")
     if det.stop_line is not None:
         text += f"  stop={det.stop_line.distance_m:.2f}m ({det.stop_line.length_px:.0f}px)"
     cv2.rectangle(img, (0, 0), (w, 22), (0, 0, 0), -1)

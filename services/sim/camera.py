@@ -7,16 +7,21 @@ heading): the optical centre sits ``forward_m`` ahead of the axle centre and
 so projected ground truth lands on the rendered pixels.
 
 Points are simulator coordinates [x, y_up, z]; the camera frame is OpenCV's
-(x right, y down, z forward).
+(x right, y down, z forward). The pinhole part (K, its pixel-centre convention,
+projecting camera points to pixels) is shared.camera's, the model lane and
+trackers read back from the CameraInfo the sim publishes.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Optional
 
 import numpy as np
+
+from shared.camera import Camera
 
 
 @dataclass(frozen=True)
@@ -28,17 +33,15 @@ class CameraModel:
     pitch_deg: float
     forward_m: float
 
-    @property
-    def focal_px(self) -> float:
-        return (self.height / 2.0) / math.tan(math.radians(self.fov_y_deg) / 2.0)
+    @cached_property
+    def pinhole(self) -> Camera:
+        """The same camera as shared.camera sees it (what CameraInfo carries)."""
+        return Camera.from_fov(self.width, self.height, self.fov_y_deg, self.height_m, math.radians(self.pitch_deg),
+                               self.forward_m)
 
     @property
     def K(self) -> np.ndarray:
-        f = self.focal_px
-        # OpenGL maps NDC -1..1 onto pixel edges; pixel centres sit half a pixel in.
-        return np.array([[f, 0.0, self.width / 2.0 - 0.5],
-                         [0.0, f, self.height / 2.0 - 0.5],
-                         [0.0, 0.0, 1.0]])
+        return self.pinhole.K.copy()
 
     def centre(self, pos: np.ndarray, angle: float) -> np.ndarray:
         """Optical centre in simulator coordinates for a robot at (pos, angle)."""
@@ -61,11 +64,7 @@ class CameraModel:
     def project(self, points: np.ndarray, pos: np.ndarray, angle: float) -> tuple[np.ndarray, np.ndarray]:
         """(N, 3) simulator points -> ((N, 2) pixels, (N,) depth along the optical axis)."""
         R, t = self.world_to_camera(pos, angle)
-        cam = np.asarray(points, dtype=float) @ R.T + t
-        depth = cam[:, 2]
-        safe = np.where(np.abs(depth) < 1e-9, 1e-9, depth)
-        uv = (cam[:, :2] / safe[:, None]) * self.focal_px + np.array([self.width / 2.0 - 0.5, self.height / 2.0 - 0.5])
-        return uv, depth
+        return self.pinhole.project(np.asarray(points, dtype=float) @ R.T + t)
 
     def box(self, points: np.ndarray, pos: np.ndarray, angle: float,
             min_depth: float = 0.02, min_side_px: float = 2.0) -> Optional[tuple[float, float, float, float]]:

@@ -19,7 +19,8 @@ import numpy as np
 
 from services.tracker import pose
 from services.tracker.edges import refine_corners
-from services.tracker.estimator import CameraModel, Estimate
+from services.tracker.estimator import Estimate
+from shared.camera import Camera
 
 DICTIONARIES = {"DICT_4X4_50": cv2.aruco.DICT_4X4_50}
 
@@ -116,7 +117,7 @@ class ArucoEstimator:
 
     # pose
 
-    def estimate(self, bgr: np.ndarray, camera: CameraModel, stamp: float = 0.0) -> Estimate:
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0) -> Estimate:
         if self._track is not None and not (0.0 <= stamp - self._track.stamp <= self.continuity_s):
             self._track = None  # too old, or time went backwards (a new episode)
         gray = bgr if bgr.ndim == 2 else cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
@@ -126,8 +127,9 @@ class ArucoEstimator:
             return Estimate(found=False)
         if self.edge_refine:
             corners = refine_corners(gray, corners)
-        candidates = pose.solve_candidates(corners, self.marker_size_m, camera.K, camera.D, camera.pitch_rad)
-        if self.upright and camera.D is None:
+        candidates = pose.solve_candidates(corners, self.marker_size_m, camera.K, camera.dist_coeffs,
+                                            camera.pitch_rad)
+        if self.upright and not camera.distorted:
             # Hold the marker upright (see pose.refine_upright); each IPPE solution seeds one fit.
             fitted = [pose.refine_upright(c, corners, self.marker_size_m, camera.K, camera.pitch_rad)
                       for c in candidates]

@@ -1,5 +1,5 @@
-"""What every tracker mode shares: the camera model it is given, the estimate it
-returns, and the table of modes the node picks from.
+"""What every tracker mode shares: the estimate it returns, and the table of
+modes the node picks from. The camera a mode is given is shared.camera's.
 
 A mode is a pure estimator: ``estimate(bgr, camera, stamp) -> Estimate``, no bus,
 no Zenoh, so it can be tested on one image. The node does the rest.
@@ -13,34 +13,7 @@ from typing import Callable, Optional, Protocol
 import numpy as np
 
 from shared import bins, schema
-
-
-@dataclass(frozen=True)
-class CameraModel:
-    """Intrinsics and mounting, as numpy arrays ready for OpenCV."""
-
-    K: np.ndarray  # 3x3
-    D: Optional[np.ndarray]  # distortion coefficients, None when there is none
-    width: int
-    height: int
-    pitch_rad: float  # downward tilt of the optical axis
-    height_m: float
-
-    @classmethod
-    def from_info(cls, info: schema.CameraInfo) -> "CameraModel":
-        D = np.asarray(info.D, dtype=np.float64) if info.D and any(info.D) else None
-        return cls(np.asarray(info.K, dtype=np.float64).reshape(3, 3), D, info.width, info.height,
-                   info.camera_pitch_rad, info.camera_height_m)
-
-    def scaled_to(self, width: int, height: int) -> "CameraModel":
-        """The same camera for an image of another size (a resized stream)."""
-        if (width, height) == (self.width, self.height):
-            return self
-        sx, sy = width / self.width, height / self.height
-        K = self.K.copy()
-        K[0, :] *= sx
-        K[1, :] *= sy
-        return CameraModel(K, self.D, width, height, self.pitch_rad, self.height_m)
+from shared.camera import Camera
 
 
 @dataclass
@@ -78,7 +51,7 @@ class Estimate:
 
 
 class Estimator(Protocol):
-    def estimate(self, bgr: np.ndarray, camera: CameraModel, stamp: float) -> Estimate: ...
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float) -> Estimate: ...
 
     def reset(self) -> None:
         """Forget history (a new episode, a jump back in time)."""

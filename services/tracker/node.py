@@ -19,10 +19,11 @@ from typing import Optional
 
 import cv2
 
-from services.tracker.estimator import MODES, CameraModel, Estimator
+from services.tracker.estimator import MODES, Estimator
 from shared import keys, schema
 from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
+from shared.camera import Camera
 from shared.images import FrameError, to_bgr
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
@@ -33,13 +34,13 @@ class FrameTracker:
 
     def __init__(self, name: str, estimator: Estimator, log: Optional[logging.Logger] = None):
         self.name, self.estimator = name, estimator
-        self.camera: Optional[CameraModel] = None
+        self.camera: Optional[Camera] = None
         self.log = log or logging.getLogger(f"duckiefollow.tracker.{name}")
         self._last_seq: Optional[int] = None
         self._warned: set[str] = set()
 
     def on_camera_info(self, info: schema.CameraInfo) -> None:
-        self.camera = CameraModel.from_info(info)
+        self.camera = Camera.from_info(info)
 
     def on_image(self, image: schema.Image) -> schema.Target:
         """The Target for this frame; found=false when nothing usable is seen."""
@@ -55,8 +56,13 @@ class FrameTracker:
         except FrameError as err:
             self._warn_once("bad_frame", f"{err} (further bad frames are not logged)")
             return self._nothing(image, start)
-        estimate = self.estimator.estimate(bgr, self.camera, image.stamp)
+        estimate = self.estimator.estimate(bgr, self.camera_for(bgr.shape[1], bgr.shape[0]), image.stamp)
         return estimate.to_target(self.name, image.seq, image.stamp, self._ms_since(start))
+
+    def camera_for(self, width: int, height: int) -> Camera:
+        """The camera that took a frame of this size: CameraInfo's, rescaled when
+        the stream was resized (so every mode gets K in its image's pixels)."""
+        return self.camera.scaled_to(width, height)
 
     def _nothing(self, image: schema.Image, start: float) -> schema.Target:
         return schema.Target(tracker=self.name, found=False, seq=image.seq, stamp=image.stamp,

@@ -24,20 +24,13 @@ from typing import Optional, Sequence
 import cv2
 import numpy as np
 
+from shared.camera import level_from_camera
+
 
 def marker_object_points(size_m: float) -> np.ndarray:
     """The marker's corners in its own frame, in the order IPPE_SQUARE requires."""
     h = size_m / 2.0
     return np.array([[-h, h, 0.0], [h, h, 0.0], [h, -h, 0.0], [-h, -h, 0.0]], dtype=np.float64)
-
-
-def level_from_camera(pitch_rad: float) -> np.ndarray:
-    """Rotation taking camera-frame vectors to the level frame; pitch > 0 looks down.
-
-    The optical axis (0, 0, 1) maps to (0, sin p, cos p): forward and down.
-    """
-    c, s = math.cos(pitch_rad), math.sin(pitch_rad)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, s], [0.0, -s, c]])
 
 
 @dataclass

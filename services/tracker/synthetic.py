@@ -12,8 +12,7 @@ import math
 import cv2
 import numpy as np
 
-from services.tracker.estimator import CameraModel
-from services.tracker.pose import level_from_camera
+from shared.camera import Camera, level_from_camera
 
 # The Duckietown simulator's camera: 640x480, 75 degree vertical field of view,
 # 0.108 m above the floor, pitched 19.15 degrees down.
@@ -21,10 +20,8 @@ SIM_WIDTH, SIM_HEIGHT, SIM_FOV_Y_DEG = 640, 480, 75.0
 SIM_CAMERA_HEIGHT_M, SIM_PITCH_RAD = 0.108, math.radians(19.15)
 
 
-def sim_like_camera(width: int = SIM_WIDTH, height: int = SIM_HEIGHT) -> CameraModel:
-    f = (height / 2) / math.tan(math.radians(SIM_FOV_Y_DEG) / 2)
-    K = np.array([[f, 0, width / 2], [0, f, height / 2], [0, 0, 1]], dtype=np.float64)
-    return CameraModel(K, None, width, height, SIM_PITCH_RAD, SIM_CAMERA_HEIGHT_M)
+def sim_like_camera(width: int = SIM_WIDTH, height: int = SIM_HEIGHT) -> Camera:
+    return Camera.from_fov(width, height, SIM_FOV_Y_DEG, SIM_CAMERA_HEIGHT_M, SIM_PITCH_RAD)
 
 
 def marker_rotation_level(yaw_rad: float) -> np.ndarray:
@@ -55,7 +52,7 @@ def marker_texture(marker_id: int, cells_px: int = 40, quiet_cells: int = 1) -> 
     return cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
 
 
-def render_marker(camera: CameraModel, distance_m: float, bearing_rad: float, yaw_rad: float, *,
+def render_marker(camera: Camera, distance_m: float, bearing_rad: float, yaw_rad: float, *,
                   marker_id: int = 0, size_m: float = 0.05, drop_m: float = 0.0, background: int = 110,
                   image: np.ndarray | None = None, supersample: int = 4) -> np.ndarray:
     """A bgr image with the marker drawn at that pose (onto ``image`` if given)."""
@@ -66,7 +63,7 @@ def render_marker(camera: CameraModel, distance_m: float, bearing_rad: float, ya
     half = size_m / 2 * 8 / 6
     outer = np.array([[-half, half, 0], [half, half, 0], [half, -half, 0], [-half, -half, 0]])
     rvec, _ = cv2.Rodrigues(R)
-    projected, _ = cv2.projectPoints(outer, rvec, t, camera.K, camera.D)
+    projected, _ = cv2.projectPoints(outer, rvec, t, camera.K, camera.dist_coeffs)
     # Pixel centres sit on integer coordinates: a low-res pixel i spans
     # supersampled pixels [i*s, (i+1)*s), so its centre is at i*s + (s-1)/2; the
     # texture's outer edges are at -0.5 and side-0.5.
