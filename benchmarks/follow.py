@@ -3,9 +3,10 @@
     .venv/bin/python benchmarks/follow.py                       # six paper maps x 3 seeds -> docs/follow.md
     .venv/bin/python benchmarks/follow.py --maps ETH_small_intersect --seeds 0 --out /tmp/f.md
 
-Each episode is one `duckiefollow up` (router, sim, lane, ArUco tracker, planner, each a process) in
-lockstep with its own router port; the sim scores it (services/sim/summary.py) and writes the summary
-as JSON. Episodes run one after another (--jobs 1: two sims at once on two cores only slow both).
+Each episode is one pipeline (tools/pipeline.py: router, sim, lane, ArUco tracker, planner, each a
+process, as `duckiefollow up` starts them) in lockstep with its own router port; the sim scores it
+(services/sim/summary.py) and writes the summary as JSON. Episodes run one after another (--jobs 1:
+two sims at once on two cores only slow both).
 
 Measures, per the issue:
 - completed: the follower left every intersection of a route of >= 4 the leader drove, no collision;
@@ -27,7 +28,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from tools.ports import free_port  # noqa: E402
+from tools.pipeline import Pipeline  # noqa: E402
 
 MAPS = ("ETH_large_intersect", "ETH_small_intersect", "loop_dyn_duckiebots", "loop_obstacles",
         "regress_4way_adam", "udem1")
@@ -38,16 +39,17 @@ def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: 
     summary = out_dir / f"{map_name}_{seed}.json"
     log = out_dir / f"{map_name}_{seed}.log"
     summary.unlink(missing_ok=True)
-    sim_args = f"--map {map_name} --seed {seed} --route {route or chr(39) * 2} --max-frames {max_frames} " \
-               f"--exit-on-done --summary {summary}"
-    cmd = [str(REPO / ".venv/bin/duckiefollow"), "up", "--router", f"tcp/127.0.0.1:{free_port()}",
-           "--until", "sim", "--sim-args", sim_args]
+    sim_args = ["--map", map_name, "--seed", str(seed), "--route", route, "--max-frames", str(max_frames),
+                "--exit-on-done", "--summary", str(summary)]
     started = time.monotonic()
     with open(log, "w") as fh:
-        try:
-            code = subprocess.run(cmd, cwd=REPO, stdout=fh, stderr=subprocess.STDOUT, timeout=timeout_s).returncode
-        except subprocess.TimeoutExpired:
-            code = -1
+        # The default pipeline, as `duckiefollow up --until sim` runs it, with every line in one prefixed log.
+        with Pipeline(console=fh) as pipe:
+            pipe.start_services(extra={"sim": sim_args})
+            try:
+                code = pipe.children["sim"].wait(max(1.0, timeout_s - (time.monotonic() - started)))
+            except subprocess.TimeoutExpired:
+                code = -1
     wall = time.monotonic() - started
     if not summary.exists():
         return {"map_name": map_name, "seed": seed, "route": route, "error": f"no summary (exit {code}, see {log})",
@@ -118,7 +120,8 @@ def markdown(results: list[dict], args) -> str:
     note = (f"\nMaps with no intersection on their roads (a free route, no turns; left out of the first two "
             f"rows): {', '.join(no_int)}.\n" if no_int else "")
     hits = [f"- {r['map_name']} seed {r['seed']}: {hit}" for r in results for hit in r.get("collided_with", [])]
-    hit_text = ("\nWhat the follower touched (from the sim's ground truth):\n\n" + "\n".join(hits) + "\n") if hits else ""
+    hit_text = ("\nWhat the follower touched (from the sim's ground truth):\n\n" + "\n".join(hits) + "\n"
+                if hits else "")
     return "\n".join(lines) + "\n" + note + "\nPer episode:\n\n" + "\n".join(rows) + "\n" + hit_text
 
 

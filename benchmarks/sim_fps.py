@@ -3,8 +3,8 @@ ratio to raw gym-duckietown step+render measured in the same run.
 
     .venv/bin/python benchmarks/sim_fps.py [--frames 300] [--width 640 --height 480]
 
-Runs a router on a free port, the sim service in its own environment, and a
-stub here that answers every Image with the Command for its seq. The raw
+Runs a pipeline (tools/pipeline.py: a router on a free port and the sim service
+in its own environment) and a stub here that answers every Image with the Command for its seq. The raw
 figure is Simulator.step (physics + render + its reward bookkeeping) on the
 same map and resolution, in the sim environment, in the same run.
 """
@@ -12,8 +12,6 @@ same map and resolution, in the sim environment, in the same run.
 from __future__ import annotations
 
 import argparse
-import os
-import signal
 import subprocess
 import sys
 import tempfile
@@ -25,9 +23,8 @@ sys.path.insert(0, str(REPO))
 
 from shared import keys, schema  # noqa: E402
 from shared.bus import Node  # noqa: E402
-from tools.ports import free_port, wait_port  # noqa: E402
-
-SIM_PYTHON = os.environ.get("DUCKIEFOLLOW_SIM_PYTHON", str(REPO / ".venv-sim/bin/python"))
+from tools import process_table  # noqa: E402
+from tools.pipeline import Pipeline  # noqa: E402
 
 RAW = """
 import sys, time, contextlib, io, logging
@@ -53,50 +50,30 @@ print({n} / (time.perf_counter() - t0))
 
 def raw_fps(map_name: str, width: int, height: int, frames: int, with_robot: bool) -> float:
     code = RAW.format(repo=str(REPO), map=map_name, w=width, h=height, n=frames, with_robot=with_robot)
-    out = subprocess.run([SIM_PYTHON, "-c", code], capture_output=True, text=True, check=True, cwd=REPO)
+    out = subprocess.run([process_table.interpreter("sim"), "-c", code], capture_output=True, text=True, check=True,
+                         cwd=REPO)
     return float(out.stdout.strip().splitlines()[-1])
 
 
 def service_fps(map_name: str, width: int, height: int, frames: int, warmup: int = 15) -> float:
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    env = dict(os.environ, PYTHONPATH=str(REPO), DUCKIEFOLLOW_CONNECT=endpoint)
-    logs = tempfile.mkdtemp(prefix="sim_fps_")
-    router = subprocess.Popen([sys.executable, "-m", "tools.router", "--listen", endpoint], cwd=REPO, env=env,
-                              stdout=open(f"{logs}/router.log", "w"), stderr=subprocess.STDOUT, start_new_session=True)
-    sim = None
-    try:
-        if not wait_port(port, 10):
-            raise RuntimeError("router did not start")
-        args = argparse.Namespace(connect=[endpoint], listen=None, mode="client", cfg=None, robot="follower")
-        with Node("bench-stub", args, handle_signals=False) as node:
-            images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)
-            cmds = node.publisher(keys.PLANNER_CMD)
-            sim = subprocess.Popen([SIM_PYTHON, "-m", "services.sim", "--map", map_name, "--clock", "lockstep",
-                                    "--width", str(width), "--height", str(height), "--route", "random:8",
-                                    "--max-frames", str(frames + warmup + 5), "--lockstep-timeout", "5"],
-                                   cwd=REPO, env=env, stdout=open(f"{logs}/sim.log", "w"), stderr=subprocess.STDOUT,
-                                   start_new_session=True)
-            t0 = None
-            count = 0
-            while count < frames + warmup:
-                got = images.recv(timeout=60)
-                if got is None:
-                    raise RuntimeError(f"no frame from the sim; see {logs}/sim.log")
-                cmds.put(schema.Command(seq=got.msg.seq, stamp=got.msg.stamp, linear_mps=0.15,
-                                        angular_radps=0.0, source="bench"))
-                count += 1
-                if count == warmup:
-                    t0 = time.perf_counter()
-            return frames / (time.perf_counter() - t0)
-    finally:
-        for proc in (sim, router):
-            if proc is not None and proc.poll() is None:
-                os.killpg(proc.pid, signal.SIGTERM)
-                try:
-                    proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    os.killpg(proc.pid, signal.SIGKILL)
+    logs = Path(tempfile.mkdtemp(prefix="sim_fps_"))
+    with Pipeline(log_dir=logs) as pipe, Node("bench-stub", pipe.bus_args("follower"), handle_signals=False) as node:
+        images = node.subscribe(keys.CAMERA_IMAGE, latest_only=False)
+        cmds = node.publisher(keys.PLANNER_CMD)
+        pipe.start("sim", ["--map", map_name, "--clock", "lockstep", "--width", str(width), "--height", str(height),
+                           "--route", "random:8", "--max-frames", str(frames + warmup + 5), "--lockstep-timeout", "5"])
+        t0 = None
+        count = 0
+        while count < frames + warmup:
+            got = images.recv(timeout=60)
+            if got is None:
+                raise RuntimeError(f"no frame from the sim; see {logs}/sim.log")
+            cmds.put(schema.Command(seq=got.msg.seq, stamp=got.msg.stamp, linear_mps=0.15,
+                                    angular_radps=0.0, source="bench"))
+            count += 1
+            if count == warmup:
+                t0 = time.perf_counter()
+        return frames / (time.perf_counter() - t0)
 
 
 def main() -> int:

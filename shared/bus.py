@@ -41,7 +41,8 @@ def add_bus_args(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     group = parser.add_argument_group("bus")
     env = os.environ.get
     group.add_argument("--connect", action="append", default=None,
-                       help=f"endpoint to connect to, repeatable (env DUCKIEFOLLOW_CONNECT, comma-separated; default {DEFAULT_ROUTER})")
+                       help="endpoint to connect to, repeatable "
+                            f"(env DUCKIEFOLLOW_CONNECT, comma-separated; default {DEFAULT_ROUTER})")
     group.add_argument("--listen", action="append", default=None,
                        help="endpoint to listen on, repeatable (env DUCKIEFOLLOW_LISTEN)")
     group.add_argument("--mode", choices=("client", "peer", "router"), default=env("DUCKIEFOLLOW_MODE", "client"),
@@ -86,6 +87,11 @@ def zenoh_config(args: Optional[argparse.Namespace] = None) -> zenoh.Config:
     return conf
 
 
+def client_args(endpoint: str, robot: Optional[str] = None) -> argparse.Namespace:
+    """Bus arguments for a client of the router at ``endpoint`` (a launcher's or a test's own node)."""
+    return argparse.Namespace(connect=[endpoint], listen=None, mode="client", cfg=None, robot=robot)
+
+
 def setup_logging(name: str, verbose: bool = False) -> logging.Logger:
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.INFO,
@@ -117,11 +123,6 @@ class Received:
     topic: keys.Topic
     received_at: float  # wall clock when it arrived here
 
-    @property
-    def age_s(self) -> float:
-        wall = getattr(self.msg, "wall_time", 0.0)
-        return time.time() - wall if wall else 0.0
-
 
 class Subscription:
     """Typed messages from one key expression, latest-only or FIFO."""
@@ -143,7 +144,8 @@ class Subscription:
             stats.malformed += 1
             if err.kind not in stats.fault_kinds:
                 stats.fault_kinds.add(err.kind)
-                self.node.log.warning("dropped malformed message: %s (further ones of this kind are only counted)", str(err))
+                self.node.log.warning("dropped malformed message: %s (further ones of this kind are only counted)",
+                                      str(err))
             return
         with self.node._cond:
             if len(self._queue) == self._queue.maxlen:
@@ -407,10 +409,3 @@ class TypedPublisher:
             schema.stamp_now(msg)
         self._zpub.put(schema.encode(msg))
         self.sent += 1
-
-    def has_subscribers(self) -> bool:
-        """True when someone listens (debug images are only made then)."""
-        try:
-            return bool(self._zpub.matching_status.matching)
-        except Exception:
-            return True

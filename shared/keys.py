@@ -1,7 +1,7 @@
 """The key registry: every key expression on the bus, its message type and rate.
 
-tap, record, compose and the README read this table; no other module spells a
-key. Keys are namespaced by robot so that several followers (a convoy) can
+tap, record, the process table and the README read this table; no other module
+spells a key. Keys are namespaced by robot so that several followers (a convoy) can
 share one bus.
 """
 
@@ -17,12 +17,46 @@ ROOT = "duckiefollow"
 DEFAULT_ROBOT = "follower"
 
 
+# tap --hz: a rate measured below this share of the registered one is flagged (window edges cost a few %).
+RATE_TOLERANCE = 0.9
+
+
+@dataclass(frozen=True)
+class Rate:
+    """How often a topic is published, as numbers that tap --hz checks.
+
+    ``per_frame`` is messages per camera frame (1.0: every frame). It is checked against
+    the camera's frame rate seen on the bus, so a sim slower than real time is not
+    flagged, only a stage that falls behind its camera. ``hz`` is a floor in wall-clock
+    Hz, for topics sent on their own timer. ``on_change``: also sent whenever the
+    content changes (so more than the floor is normal). Neither floor: events only.
+    """
+
+    text: str  # for people: the README's rate column
+    per_frame: float = 0.0
+    hz: float = 0.0
+    on_change: bool = False
+
+    def floor_hz(self, frame_hz: Optional[float]) -> Optional[float]:
+        """The least rate expected given the camera's observed frame rate; None when nothing can be said."""
+        floors = [self.hz] if self.hz else []
+        if self.per_frame:
+            if frame_hz is None:
+                return None
+            floors.append(self.per_frame * frame_hz)
+        return max(floors) if floors else None
+
+
+EVERY_FRAME = 1.0
+CAMERA_INFO_EVERY_FRAMES = 30  # the sim's camera.info_every_frames: 1 Hz at its 30 frames per sim second
+
+
 @dataclass(frozen=True)
 class Topic:
     name: str  # short id used in code and docs
     pattern: str  # key expression with {robot} / {tracker} placeholders
     type: type[schema.Message]
-    rate: str  # expected rate, for people and for tap --hz
+    rate: Rate  # expected rate, for people and for tap --hz
     latest_only: bool = False  # images: a slow consumer keeps only the newest
     doc: str = ""
 
@@ -38,35 +72,39 @@ class Topic:
 
 
 CAMERA_IMAGE = Topic(
-    "camera.image", ROOT + "/{robot}/camera/image", schema.Image, "every frame", latest_only=True,
+    "camera.image", ROOT + "/{robot}/camera/image", schema.Image, Rate("every frame", per_frame=EVERY_FRAME),
+    latest_only=True,
     doc="What the robot's camera sees.",
 )
 CAMERA_INFO = Topic(
-    "camera.info", ROOT + "/{robot}/camera/info", schema.CameraInfo, "on start, on change and 1 Hz",
+    "camera.info", ROOT + "/{robot}/camera/info", schema.CameraInfo,
+    Rate("on start, on change and 1 Hz", per_frame=1 / CAMERA_INFO_EVERY_FRAMES, on_change=True),
     doc="Intrinsics and mounting of that camera.",
 )
 LANE = Topic(
-    "lane", ROOT + "/{robot}/lane", schema.LaneEstimate, "every frame",
+    "lane", ROOT + "/{robot}/lane", schema.LaneEstimate, Rate("every frame", per_frame=EVERY_FRAME),
     doc="Lane pose and stop line from the lane detector.",
 )
 TRACKER_TARGET = Topic(
-    "tracker.target", ROOT + "/{robot}/tracker/{tracker}/target", schema.Target, "every frame (found or not)",
+    "tracker.target", ROOT + "/{robot}/tracker/{tracker}/target", schema.Target,
+    Rate("every frame (found or not)", per_frame=EVERY_FRAME),
     doc="The leader as one tracker sees it.",
 )
 PLANNER_CMD = Topic(
-    "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, "every frame",
+    "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, Rate("every frame", per_frame=EVERY_FRAME),
     doc="Speed and yaw rate answering a frame seq.",
 )
 PLANNER_STATE = Topic(
-    "planner.state", ROOT + "/{robot}/planner/state", schema.PlannerState, "on change and 1 Hz",
+    "planner.state", ROOT + "/{robot}/planner/state", schema.PlannerState,
+    Rate("on change and 1 Hz", hz=1.0, on_change=True),  # the planner's node.state_hz
     doc="State machine state, action queue, tracker in use.",
 )
 SIM_TRUTH = Topic(
-    "sim.truth", ROOT + "/sim/truth", schema.GroundTruth, "every frame",
+    "sim.truth", ROOT + "/sim/truth", schema.GroundTruth, Rate("every frame", per_frame=EVERY_FRAME),
     doc="Ground truth, for evaluation, datasets and tests only: no driving service reads it.",
 )
 SIM_EPISODE = Topic(
-    "sim.episode", ROOT + "/sim/episode", schema.EpisodeEvent, "reset, done, collision",
+    "sim.episode", ROOT + "/sim/episode", schema.EpisodeEvent, Rate("reset, done, collision"),
     doc="Episode events.",
 )
 
@@ -74,8 +112,24 @@ TOPICS: tuple[Topic, ...] = (
     CAMERA_IMAGE, CAMERA_INFO, LANE, TRACKER_TARGET, PLANNER_CMD, PLANNER_STATE, SIM_TRUTH, SIM_EPISODE,
 )
 
-# Not streams: a queryable (request/reply) and liveliness tokens.
-SIM_CONTROL = ROOT + "/sim/control"  # EpisodeRequest -> EpisodeStatus
+
+
+@dataclass(frozen=True)
+class Queryable:
+    """Not a stream: request/reply on one key."""
+
+    name: str
+    pattern: str
+    request: type[schema.Message]
+    reply: type[schema.Message]
+    doc: str = ""
+
+
+SIM_CONTROL_QUERY = Queryable("sim.control", ROOT + "/sim/control", schema.EpisodeRequest, schema.EpisodeStatus,
+                              doc="Reset or ask the sim.")
+QUERYABLES: tuple[Queryable, ...] = (SIM_CONTROL_QUERY,)
+SIM_CONTROL = SIM_CONTROL_QUERY.pattern
+
 ALIVE = ROOT + "/alive/{robot}/{node}"  # liveliness token of each running node
 
 
@@ -97,6 +151,29 @@ def tracker_name_of(key: str) -> Optional[str]:
     return None
 
 
+def topic(name: str) -> Topic:
+    """A topic by its short name, e.g. "camera.info"."""
+    for t in TOPICS:
+        if t.name == name:
+            return t
+    raise KeyError(f"no topic {name!r}; known: {', '.join(t.name for t in TOPICS)}")
+
+
+def queryable(name: str) -> Queryable:
+    for q in QUERYABLES:
+        if q.name == name:
+            return q
+    raise KeyError(f"no queryable {name!r}; known: {', '.join(q.name for q in QUERYABLES)}")
+
+
+def robot_of(key: str) -> Optional[str]:
+    """The robot namespace of a per-robot key (duckiefollow/{robot}/...), else None."""
+    parts = key.split("/")
+    if len(parts) > 2 and parts[0] == ROOT and parts[1] not in ("sim", "alive"):
+        return parts[1]
+    return None
+
+
 def topic_for_key(key: str) -> Optional[Topic]:
     for topic in TOPICS:
         if topic.matches(key):
@@ -108,7 +185,8 @@ def markdown_table() -> str:
     """The registry as a README table."""
     rows = ["| key expression | message | rate | what |", "|---|---|---|---|"]
     for t in TOPICS:
-        rows.append(f"| `{t.pattern}` | {t.type.__name__} | {t.rate} | {t.doc} |")
-    rows.append(f"| `{SIM_CONTROL}` | EpisodeRequest → EpisodeStatus | queryable | Reset or ask the sim. |")
+        rows.append(f"| `{t.pattern}` | {t.type.__name__} | {t.rate.text} | {t.doc} |")
+    for q in QUERYABLES:
+        rows.append(f"| `{q.pattern}` | {q.request.__name__} → {q.reply.__name__} | queryable | {q.doc} |")
     rows.append(f"| `{ALIVE}` | liveliness token | while running | One per node. |")
     return "\n".join(rows)

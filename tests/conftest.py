@@ -2,14 +2,16 @@ from __future__ import annotations
 
 import pytest
 
-from tests.procs import MAIN_PYTHON, Proc, bus_args, free_port, wait_port
+from tests.procs import PROCESS_DEADLINE_S, Proc, bus_args
+from tools.pipeline import Pipeline, PipelineError
 
 
 class Router:
-    def __init__(self, proc: Proc, endpoint: str):
-        self.proc, self.endpoint = proc, endpoint
+    def __init__(self, pipe: Pipeline):
+        self.pipeline, self.endpoint = pipe, pipe.endpoint
+        self.proc = Proc(pipe.children["router"])
         # Children started with this env reach this router and no other.
-        self.env = {"DUCKIEFOLLOW_CONNECT": endpoint}
+        self.env = {"DUCKIEFOLLOW_CONNECT": self.endpoint}
 
     def args(self, robot: str = "follower"):
         return bus_args(self.endpoint, robot)
@@ -18,28 +20,23 @@ class Router:
 @pytest.fixture
 def router(tmp_path):
     """A real Zenoh router on a free loopback port, for one test."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = Proc([MAIN_PYTHON, "-m", "tools.router", "--listen", endpoint], "router", tmp_path)
+    pipe = Pipeline(log_dir=tmp_path, deadline_s=PROCESS_DEADLINE_S)
     try:
-        wait_port(port)
-    except TimeoutError:
-        proc.stop()
-        raise AssertionError(f"router did not start:\n{proc.output()}")
-    yield Router(proc, endpoint)
-    proc.stop()
+        pipe.start_router()
+    except PipelineError as err:
+        pipe.stop()
+        raise AssertionError(f"router did not start: {err}")
+    yield Router(pipe)
+    pipe.stop()
 
 
 @pytest.fixture
 def spawn(tmp_path):
-    """spawn(argv, name, env) starts a process that is stopped by pid at teardown."""
-    started: list[Proc] = []
+    """spawn(argv, name, env) starts a process that is stopped by pid at teardown (or at its deadline)."""
+    pipe = Pipeline(router=False, log_dir=tmp_path, deadline_s=PROCESS_DEADLINE_S)
 
     def _spawn(argv, name, env=None) -> Proc:
-        proc = Proc(argv, name, tmp_path, env)
-        started.append(proc)
-        return proc
+        return Proc(pipe.spawn(name, argv, env=env))
 
     yield _spawn
-    for proc in reversed(started):
-        proc.stop()
+    pipe.stop(grace=3.0)

@@ -60,8 +60,9 @@ class Watch:
             self.pump(0.2)
             if cond():
                 return
+        state = self.state and (self.state.state, self.state.reason, self.state.tracker)
         raise AssertionError(f"{what}: not within {timeout:.0f} s; follower turns {self.follower_turns}, "
-                             f"leader {self.leader_turns}, state {self.state and (self.state.state, self.state.reason, self.state.tracker)}\n"
+                             f"leader {self.leader_turns}, state {state}\n"
                              f"planner:\n{self.procs['planner'].output()[-2500:]}")
 
 

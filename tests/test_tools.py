@@ -46,7 +46,8 @@ def test_tap_json_and_hz(router, spawn):
 
 def test_record_writes_a_replayable_file(router, spawn, tmp_path):
     out = tmp_path / "rec.dfrec"
-    rec = spawn([sys.executable, "-m", "tools.cli", "record", "-o", str(out), "--count", "30"], "record", env=router.env)
+    rec = spawn([sys.executable, "-m", "tools.cli", "record", "-o", str(out), "--count", "30"], "record",
+                env=router.env)
     time.sleep(1.5)
     peer = spawn([sys.executable, "-m", "tests.bus_peer", "--rounds", "20"], "peer", env=router.env)
     assert rec.wait(30) == 0, rec.output()
@@ -87,7 +88,8 @@ def test_compose_matches_the_process_table():
     assert services["router"]["image"].startswith("eclipse/zenoh")
 
 
-@pytest.mark.skipif(shutil.which("docker-compose") is None, reason="docker-compose not installed (make test installs it)")
+@pytest.mark.skipif(shutil.which("docker-compose") is None,
+                    reason="docker-compose not installed (make test installs it)")
 def test_compose_file_is_valid_for_docker_compose():
     result = subprocess.run(["docker-compose", "-f", str(compose.COMPOSE_PATH), "config", "-q"],
                             capture_output=True, text=True, timeout=60)

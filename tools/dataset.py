@@ -3,7 +3,7 @@
     duckiefollow dataset -o runs/data --maps ETH_small_intersect,udem1 --seeds 0,1 --frames 300 \\
         -- --autopilot --autopilot-noise 0.5
 
-Each (map, seed) gets its own router on a free port, its own sim process (with
+Each (map, seed) gets its own pipeline: a router on a free port, its own sim process (with
 the follower on autopilot, so no planner is needed) and one recording file
 `<map>_s<seed>.dfrec`. Arguments after `--` go to the sim. Frames lost on the
 way (a gap in seq) are counted and reported, not hidden.
@@ -12,7 +12,6 @@ way (a gap in seq) are counted and reported, not hidden.
 from __future__ import annotations
 
 import argparse
-import os
 import subprocess
 import sys
 import threading
@@ -23,8 +22,7 @@ from tqdm import tqdm
 
 from shared import bus, keys, schema
 from shared.recording import RecordingWriter
-from tools import ports, process_table
-from tools.process_table import REPO
+from tools.pipeline import Pipeline
 
 SIM_START_TIMEOUT_S = 60.0
 
@@ -32,67 +30,46 @@ SIM_START_TIMEOUT_S = 60.0
 def record_episode(out: Path, map_name: str, seed: int, frames: int, sim_args: list[str],
                    robot: str = keys.DEFAULT_ROBOT, progress: bool = True) -> dict:
     """Run one sim episode to completion and record it; returns counts."""
-    port = ports.free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    env = dict(os.environ, DUCKIEFOLLOW_CONNECT=endpoint, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
     log_path = out.with_suffix(".sim.log")
-    router = subprocess.Popen([sys.executable, "-m", "tools.router", "--listen", endpoint], cwd=REPO, env=env,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    sim = None
-    try:
-        if not ports.wait_port(port, 10):
-            raise RuntimeError(f"router did not start on {endpoint}")
-        args = bus.add_bus_args(argparse.ArgumentParser()).parse_args(["--connect", endpoint, "--robot", robot])
-        image_key, info_key = keys.CAMERA_IMAGE.key(robot), keys.CAMERA_INFO.key(robot)
-        wanted = (image_key, info_key, keys.SIM_TRUTH.key(), keys.SIM_EPISODE.key())
-        lock = threading.Lock()
-        images = 0
-        seqs: list[int] = []
-        with bus.Node("dataset", args, handle_signals=False) as node, \
-                RecordingWriter(out, {"map": map_name, "seed": seed, "sim_args": sim_args}) as writer:
-            bar = tqdm(total=frames, desc=f"{map_name} seed {seed}", unit="frame", disable=not progress)
+    image_key, info_key = keys.CAMERA_IMAGE.key(robot), keys.CAMERA_INFO.key(robot)
+    wanted = (image_key, info_key, keys.SIM_TRUTH.key(), keys.SIM_EPISODE.key())
+    lock = threading.Lock()
+    images = 0
+    seqs: list[int] = []
+    with Pipeline(robot=robot) as pipe, bus.Node("dataset", pipe.bus_args(), handle_signals=False) as node, \
+            RecordingWriter(out, {"map": map_name, "seed": seed, "sim_args": sim_args}) as writer:
+        bar = tqdm(total=frames, desc=f"{map_name} seed {seed}", unit="frame", disable=not progress)
 
-            def on_sample(sample) -> None:
-                nonlocal images
-                key = str(sample.key_expr)
-                if key not in wanted:
-                    return
-                payload = sample.payload.to_bytes()
-                with lock:
-                    writer.write(key, payload)
-                    if key == image_key:
-                        images += 1
-                        bar.update(1)
-                        try:
-                            seqs.append(schema.decode(payload, schema.Image, key).seq)
-                        except schema.SchemaError:
-                            pass  # kept in the file as it came; readers report it
-
-            node.subscribe_raw(f"{keys.ROOT}/**", on_sample)
-            time.sleep(0.3)
-            sim_cmd = [process_table.interpreter("sim"), "-m", "services.sim", "--map", map_name,
-                       "--seed", str(seed), "--max-frames", str(frames), *sim_args]
-            with open(log_path, "w") as log:
-                sim = subprocess.Popen(sim_cmd, cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT,
-                                       start_new_session=True)
-                code = sim.wait(timeout=SIM_START_TIMEOUT_S + frames * 2.0)
-            time.sleep(0.5)  # the last frames in flight
+        def on_sample(sample) -> None:
+            nonlocal images
+            key = str(sample.key_expr)
+            if key not in wanted:
+                return
+            payload = sample.payload.to_bytes()
             with lock:
-                bar.close()
-                written = writer.count
-        if code != 0:
-            raise RuntimeError(f"sim exited with {code} on {map_name} seed {seed}; see {log_path}:\n"
-                               + log_path.read_text()[-2000:])
-        lost = (max(seqs) - min(seqs) + 1 - len(set(seqs))) if seqs else 0
-        return {"file": str(out), "messages": written, "images": images, "lost": lost}
-    finally:
-        for proc in (sim, router):
-            if proc is not None and proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
+                writer.write(key, payload)
+                if key == image_key:
+                    images += 1
+                    bar.update(1)
+                    try:
+                        seqs.append(schema.decode(payload, schema.Image, key).seq)
+                    except schema.SchemaError:
+                        pass  # kept in the file as it came; readers report it
+
+        node.subscribe_raw(f"{keys.ROOT}/**", on_sample)
+        time.sleep(0.3)  # the subscription reaches the router before the sim's first frame
+        sim = pipe.start("sim", ["--map", map_name, "--seed", str(seed), "--max-frames", str(frames), *sim_args],
+                         log_path=log_path)
+        code = sim.wait(timeout=SIM_START_TIMEOUT_S + frames * 2.0)
+        time.sleep(0.5)  # the last frames in flight
+        with lock:
+            bar.close()
+            written = writer.count
+    if code != 0:
+        raise RuntimeError(f"sim exited with {code} on {map_name} seed {seed}; see {log_path}:\n"
+                           + log_path.read_text()[-2000:])
+    lost = (max(seqs) - min(seqs) + 1 - len(set(seqs))) if seqs else 0
+    return {"file": str(out), "messages": written, "images": images, "lost": lost}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -118,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
                 result = record_episode(path, map_name, seed, args.frames, sim_args)
                 lost = f", {result['lost']} LOST in transit" if result["lost"] else ""
                 print(f"{path}: {result['images']} frames, {result['messages']} messages{lost}")
-            except (RuntimeError, subprocess.TimeoutExpired, FileNotFoundError) as err:
+            except (RuntimeError, subprocess.TimeoutExpired, FileNotFoundError) as err:  # PipelineError is one
                 failures += 1
                 print(f"FAILED {map_name} seed {seed}: {err}", file=sys.stderr)
     return 1 if failures else 0

@@ -1,7 +1,10 @@
-"""The process table: every service the pipeline runs, in one flat list.
+"""The process table: every service the pipeline runs, in one flat list, and its place in the graph.
 
-The launcher (`duckiefollow up`) starts these; compose.yaml is generated from
-them and a test checks the two agree.
+Each entry names the topics (from the registry in shared/keys.py) it publishes
+and subscribes and the queryables it serves, as a dataflow file does. The
+pipeline launcher (tools/pipeline.py, `duckiefollow up`) starts these; compose.yaml and the
+README's flow diagram (`duckiefollow graph`) are generated from them, and
+tests/test_graph.py checks on a running pipeline that each node does what it declares.
 """
 
 from __future__ import annotations
@@ -10,6 +13,9 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Iterable, Optional
+
+from shared import keys
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -23,14 +29,34 @@ class Process:
     image: str = "main"  # which Dockerfile builds its container: docker/<image>.Dockerfile
     in_default: bool = True  # part of `duckiefollow up` with no --services
     doc: str = ""
+    node: str = ""  # its name on the bus, as in its liveliness token alive/{robot}/{node}; default: name
+    publishes: tuple[str, ...] = ()  # topic names (keys.TOPICS)
+    subscribes: tuple[str, ...] = ()
+    serves: tuple[str, ...] = ()  # queryable names (keys.QUERYABLES)
 
+    @property
+    def node_name(self) -> str:
+        return self.node or self.name
+
+    def key(self, topic_name: str, robot: str = keys.DEFAULT_ROBOT) -> str:
+        """The key expression this process uses for a topic: a tracker fills {tracker} with its own name,
+        anyone else subscribes to every tracker."""
+        return keys.topic(topic_name).key(robot, tracker=keys.tracker_name_of(self.node_name) or "*")
+
+
+CAMERA = ("camera.image", "camera.info")
 
 PROCESSES: tuple[Process, ...] = (
     Process("sim", "services.sim", env="sim", image="sim",
-            doc="gym-duckietown follower camera, scripted leader with an ArUco marker, ground truth"),
-    Process("lane", "services.lane", doc="yellow/white/red line detection and lane pose"),
-    Process("aruco", "services.tracker", args=("aruco",), doc="leader pose from its rear ArUco marker"),
-    Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns"),
+            doc="gym-duckietown follower camera, scripted leader with an ArUco marker, ground truth",
+            publishes=(*CAMERA, "sim.truth", "sim.episode"), subscribes=("planner.cmd",), serves=("sim.control",)),
+    Process("lane", "services.lane", doc="yellow/white/red line detection and lane pose",
+            publishes=("lane",), subscribes=CAMERA),
+    Process("aruco", "services.tracker", args=("aruco",), doc="leader pose from its rear ArUco marker",
+            node="tracker/aruco", publishes=("tracker.target",), subscribes=CAMERA),
+    # camera.info: the camera's forward offset, which CameraInfo carries.
+    Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns",
+            publishes=("planner.cmd", "planner.state"), subscribes=("lane", "tracker.target", "camera.info")),
 )
 
 ENVIRONMENTS = {
@@ -45,6 +71,15 @@ def by_name(name: str) -> Process:
         if proc.name == name:
             return proc
     raise KeyError(f"no service {name!r}; known: {', '.join(p.name for p in PROCESSES)}")
+
+
+def select(names: Optional[str | Iterable[str]] = None) -> list[Process]:
+    """The processes named (a comma-separated string or a list), in that order; none: the default pipeline."""
+    if not names:
+        return [p for p in PROCESSES if p.in_default]
+    if isinstance(names, str):
+        names = names.split(",")
+    return [by_name(n.strip()) for n in names if n.strip()]
 
 
 def interpreter(env: str) -> str:

@@ -21,7 +21,8 @@ def router_config(listen: list[str], cfg: str | None = None) -> zenoh.Config:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="duckiefollow router", description=__doc__)
     parser.add_argument("--listen", action="append", default=None,
-                        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN}; in a container tcp/0.0.0.0:7447)")
+                        help=f"endpoint to listen on, repeatable (default {DEFAULT_LISTEN}; "
+                             "in a container tcp/0.0.0.0:7447)")
     parser.add_argument("--cfg", default=None, help="Zenoh JSON5 config file")
     args = parser.parse_args(argv)
     log = bus.setup_logging("router")

@@ -52,7 +52,8 @@ def one_line(entry: dict) -> str:
     msg = dict(entry["msg"])
     msg.pop("v", None)
     if entry["type"] == "Image":
-        text = f"seq={msg['seq']} stamp={msg['stamp']:.3f} {msg['width']}x{msg['height']} {msg['encoding']} {msg['data']}"
+        text = (f"seq={msg['seq']} stamp={msg['stamp']:.3f} {msg['width']}x{msg['height']} "
+                f"{msg['encoding']} {msg['data']}")
     else:
         text = " ".join(f"{k}={_short(v)}" for k, v in msg.items() if k != "wall_time")
     latency = f" ({entry['latency_ms']:.1f} ms)" if "latency_ms" in entry else ""

@@ -68,10 +68,12 @@ def render(entry: dict, state: Optional[schema.PlannerState]) -> np.ndarray:
             pts = np.round(np.array(target.corners)).astype(np.int32)
             cv2.polylines(frame, [pts], True, GREEN, 2, cv2.LINE_AA)
             x, y = pts[:, 0].min(), pts[:, 1].min() - 6
-            _text(frame, f"{target.tracker} {target.distance_m:.2f} m {math.degrees(target.bearing_rad):+.0f}deg", (int(x), int(y)), GREEN)
+            label = f"{target.tracker} {target.distance_m:.2f} m {math.degrees(target.bearing_rad):+.0f}deg"
+            _text(frame, label, (int(x), int(y)), GREEN)
     panel = np.zeros((PANEL_H, w, 3), np.uint8)
     cmd: schema.Command = entry["Command"]
-    line1 = f"seq {image.seq}  t={image.stamp:6.1f}s   cmd v={cmd.linear_mps:+.2f} m/s  w={cmd.angular_radps:+.2f} rad/s"
+    line1 = (f"seq {image.seq}  t={image.stamp:6.1f}s   "
+             f"cmd v={cmd.linear_mps:+.2f} m/s  w={cmd.angular_radps:+.2f} rad/s")
     _text(panel, line1, (8, 18))
     if state is not None:
         queue = ",".join(state.queue) or "-"
