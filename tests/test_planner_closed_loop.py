@@ -1,4 +1,4 @@
-"""The planner core in the loop with a scripted kinematic world (services.planner.scenario).
+"""The planner core in the loop with a scripted kinematic world (tests/planner_scenario.py).
 
 Not the sim: a check that the pieces add up to following a leader through
 intersections, curves and a tracker swap, measured the way the benchmark will
@@ -8,15 +8,12 @@ measure it (turn agreement, collisions, gap in band, lateral error).
 from __future__ import annotations
 
 import statistics
-from pathlib import Path
 
 import pytest
 
-from services.planner import scenario as sc
+from services.planner import params as planner_params
 from services.planner.core import Planner
-from shared.params import load_params
-
-DEFAULTS = Path(__file__).resolve().parent.parent / "services/planner/defaults.yaml"
+from tests import planner_scenario as sc
 
 ROUTE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.6), ("curve", "RIGHT"), ("straight", 0.6),
          ("intersection", "STRAIGHT"), ("straight", 0.6), ("intersection", "RIGHT"), ("straight", 0.6),
@@ -24,9 +21,8 @@ ROUTE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.6), ("curve
 
 
 def drive(pieces, seconds, policy="prefer=aruco", trackers=("aruco",), seed=0, leader_speed=0.2, hook=None):
-    params = load_params(DEFAULTS)
     world = sc.World(sc.build_road(pieces), seed=seed, trackers=trackers, leader_speed=leader_speed)
-    planner = Planner(params, policy)
+    planner = Planner(planner_params.load(), policy, camera_forward_m=sc.CAMERA_FORWARD)
     log = []
     for i in range(int(seconds * 30)):
         if hook:

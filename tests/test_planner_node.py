@@ -1,4 +1,5 @@
-"""The planner process over a real router: commands answer frames, trackers hot-swap, the watchdog stops."""
+"""The planner process over a real router: commands answer frames, trackers hot-swap, the watchdog stops,
+and nothing moves before CameraInfo says where the camera sits."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 
 from shared import keys, schema
 from shared.bus import Node
+from tests.planner_scenario import camera_info
 
 FRAME = 1.0 / 30.0
 
@@ -20,6 +22,7 @@ class Driver:
         self.router = router
         self.node = Node("test-driver", router.args(), handle_signals=False).__enter__()
         self.lane = self.node.publisher(keys.LANE)
+        self.infos = self.node.publisher(keys.CAMERA_INFO)
         self.cmds = self.node.subscribe(keys.PLANNER_CMD)
         self.states = self.node.subscribe(keys.PLANNER_STATE)
         self.trackers: dict[str, tuple[Node, object]] = {}
@@ -35,11 +38,14 @@ class Driver:
         node, _ = self.trackers.pop(name)
         node.close()
 
-    def wait_for_planner(self, timeout: float = 20.0) -> None:
+    def wait_for_planner(self, timeout: float = 20.0, camera: bool = True) -> None:
+        """Until the planner is up; then, as the sim does at the start, the camera's CameraInfo."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if self.node.alive(keys.alive_key("planner"), timeout=0.5):
                 time.sleep(0.5)  # let its subscriptions reach the router
+                if camera:
+                    self.infos.put(camera_info())
                 return
             time.sleep(0.1)
         raise AssertionError("planner did not come up")
@@ -80,18 +86,28 @@ class Driver:
         self.node.close()
 
 
-@pytest.fixture
-def driver(router, spawn):
+def _planner_and_driver(router, spawn, camera: bool):
     planner = spawn([sys.executable, "-m", "services.planner", "--policy", "prefer=aruco,aruco_b"], "planner",
                     env=router.env)
     d = Driver(router)
+    d.planner_output = planner.output
     try:
-        d.wait_for_planner()
+        d.wait_for_planner(camera=camera)
         yield d
     finally:
         d.close()
         assert planner.alive(), f"planner died:\n{planner.output()[-3000:]}"
         assert "Traceback" not in planner.output(), planner.output()[-3000:]
+
+
+@pytest.fixture
+def driver(router, spawn):
+    yield from _planner_and_driver(router, spawn, camera=True)
+
+
+@pytest.fixture
+def driver_without_camera(router, spawn):
+    yield from _planner_and_driver(router, spawn, camera=False)
 
 
 def test_tracker_hot_swap_stop_and_resume(driver):
@@ -162,3 +178,20 @@ def test_lane_watchdog_stops_the_robot_and_odd_input_is_survived(driver):
     for _ in range(10):
         cmd = driver.frame()
     assert cmd.seq == driver.seq - 1
+
+
+def test_without_camera_info_every_frame_is_answered_with_a_stop_until_it_comes(driver_without_camera):
+    driver = driver_without_camera
+    driver.start_tracker("aruco")
+    time.sleep(0.3)
+    cmds = [driver.frame() for _ in range(10)]
+    assert [c.seq for c in cmds] == list(range(10))  # still one Command per frame ...
+    assert all(c.linear_mps == 0.0 and c.angular_radps == 0.0 for c in cmds)  # ... and each a stop
+    st = driver.state()
+    assert (st.state, st.reason) == ("STOPPED", "inputs_stale")
+    assert "no CameraInfo" in driver.planner_output()
+    driver.infos.put(camera_info())
+    cmds = [driver.frame() for _ in range(20)]
+    assert cmds[-1].linear_mps > 0.05
+    assert driver.state().state == "FOLLOWING"
+    assert "CameraInfo: camera 0.066 m ahead of the axle" in driver.planner_output()

@@ -1,10 +1,12 @@
 """Process replay: recorded inputs fed into the planner process alone give the recorded commands.
 
-The fixture comes from `python -m services.planner.make_replay` (a scripted
-leader through a LEFT and a RIGHT intersection). Inputs go in lockstep, as the
-sim would: a frame's Target, its LaneEstimate, then wait for the Command that
-answers it. Timing fields (wall_time) are ignored; values must agree within
-tolerances, and the planner must take both turns, as it did when recorded.
+The fixture comes from `python -m tests.make_planner_replay` (a scripted
+leader through a LEFT and a RIGHT intersection). First the camera's CameraInfo
+(the scenario's: the sim's camera, 0.066 m ahead of the axle), as the sim sends
+it at the start; then the inputs in lockstep, as the sim would: a frame's
+Target, its LaneEstimate, then wait for the Command that answers it. Timing
+fields (wall_time) are ignored; values must agree within tolerances, and the
+planner must take both turns, as it did when recorded.
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ from pathlib import Path
 from shared import keys, schema
 from shared.bus import Node
 from shared.recording import read_recording
+from tests.planner_scenario import camera_info
 
 DATA = Path(__file__).resolve().parent / "data"
 V_TOL, OMEGA_TOL = 0.01, 0.05
@@ -40,6 +43,9 @@ def test_replay_gives_the_recorded_commands(router, spawn):
             assert time.monotonic() < deadline, f"planner did not start:\n{planner.output()}"
         time.sleep(0.5)
         session = node.session
+        # Put as the inputs are, so it travels ahead of them in the same stream (a publisher of its own
+        # could be overtaken by the first frames).
+        session.put(keys.CAMERA_INFO.key(), schema.encode(camera_info()))
         got: dict[int, schema.Command] = {}
         for rec in read_recording(DATA / "planner_replay_inputs.msgpack"):
             session.put(rec.key, rec.payload)  # the recorded bytes, as they were on the bus

@@ -3,18 +3,21 @@
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 import pytest
 
+from services.planner import params as planner_params
 from services.planner import state_machine as sm
 from services.planner.core import Planner
 from services.planner.odometry import Pose
 from services.planner.road import RoadGrid, wrap_quarter
 from shared import schema
-from shared.params import load_params
+from tests.planner_scenario import CAMERA_FORWARD
 
-DEFAULTS = Path(__file__).resolve().parent.parent / "services/planner/defaults.yaml"
+
+def planner(*sets: str) -> Planner:
+    """A planner with the defaults and ``sets`` (as --set would give them)."""
+    return Planner(planner_params.load(sets=sets), "prefer=aruco", camera_forward_m=CAMERA_FORWARD)
 
 
 def test_wrap_quarter_folds_directions_a_quarter_turn_apart_together():
@@ -36,7 +39,8 @@ def test_the_grid_averages_noisy_road_directions_and_snaps_any_heading_to_a_road
 def test_offset_from_the_remembered_lane_centre_and_its_memory():
     grid = RoadGrid(angle=0.0, centre=(1.0, -0.02, 5.0))  # lane centre 2 cm right of y=0, along +x
     assert grid.offset_of(1.4, 0.01, 0.0, now_distance=5.3, memory_m=0.5) == pytest.approx(0.03)
-    assert grid.offset_of(1.4, 0.01, math.pi / 2, now_distance=5.3, memory_m=0.5) == pytest.approx(-0.4)  # right of a road along +y
+    # right of a road along +y
+    assert grid.offset_of(1.4, 0.01, math.pi / 2, now_distance=5.3, memory_m=0.5) == pytest.approx(-0.4)
     assert grid.offset_of(1.4, 0.01, 0.0, now_distance=5.6, memory_m=0.5) is None  # too long ago
 
 
@@ -51,7 +55,7 @@ def _target(seq, gap):
 
 
 def test_only_good_straight_road_estimates_move_the_grid():
-    p = Planner(load_params(DEFAULTS), "prefer=aruco")
+    p = planner()
     for seq in range(10):
         p.step(_lane(seq, 0.0, 0.1), _target(seq, 0.45))  # good: the road is 0.1 rad right of our heading
     moved = p.grid.angle
@@ -74,49 +78,46 @@ def _approaching(p: Planner, gap: float) -> None:
 
 
 def test_a_leader_turning_ahead_does_not_make_the_approach_crawl():
-    p = Planner(load_params(DEFAULTS), "prefer=aruco")
+    p = planner()
     _approaching(p, 0.45)
     for seq in range(46, 76):  # the leader turns: its marker closes in a straight line, at 0.1 m/s
         cmd, _ = p.step(_lane(seq, 0.0, 0.0, stop=0.42), _target(seq, 0.45 - 0.1 * (seq - 46) / 30 * 0.9))
-    assert cmd.linear_mps >= p.p["speed"]["approach_min_mps"] - 1e-9
-    short = Planner(load_params(DEFAULTS), "prefer=aruco")
+    assert cmd.linear_mps >= p.p.speed.approach_min_mps - 1e-9
+    short = planner()
     _approaching(short, 0.45)
     for seq in range(46, 76):  # but a gap below the band may slow us as much as it needs
         cmd, _ = short.step(_lane(seq, 0.0, 0.0, stop=0.42), _target(seq, 0.30))
-    assert cmd.linear_mps < p.p["speed"]["approach_min_mps"]
+    assert cmd.linear_mps < p.p.speed.approach_min_mps
 
 
 def test_the_approach_steers_back_onto_the_remembered_lane_when_estimates_go_wrong():
-    p = Planner(load_params(DEFAULTS), "prefer=aruco")
-    p.p["trail"]["enabled"] = False  # no leader's trail to steer by either: the lane or the grid
+    p = planner("trail.enabled=false")  # no leader's trail to steer by either: the lane or the grid
     _approaching(p, 0.45)
     # near the line the lane estimate goes bad (lines end): it claims we are 0.4 rad right of the lane
     for seq in range(46, 52):
         cmd, _ = p.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45))
     # we are in fact on the lane centre, aligned: no hard correction to the left
     assert abs(cmd.angular_radps) < 0.3
-    off = load_params(DEFAULTS)
-    off["road"]["approach_on_grid"] = False
-    q = Planner(off, "prefer=aruco")
-    q.p["trail"]["enabled"] = False
+    q = planner("trail.enabled=false", "road.approach_on_grid=false")
     _approaching(q, 0.45)
     for seq in range(46, 52):
         cmd_q, _ = q.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45))
     assert cmd_q.angular_radps > 0.5  # the lane PID believes the bad estimate
 
 
-def test_the_intersection_path_is_laid_along_the_grid_road_not_our_heading():
-    p = Planner(load_params(DEFAULTS), "prefer=aruco")
+def _path_lead_in(*sets: str) -> float:
+    """The direction the intersection path starts in, after a 0.2 rad heading drift just before the line."""
+    # No leader crossing to go by: our own estimate only.
+    p = planner("intersection.entry_from_leader=false", *sets)
     _approaching(p, 0.45)
     p.odom.pose = Pose(p.odom.pose.x, p.odom.pose.y, -0.2)  # drifted 0.2 rad right before the line
-    p.p["intersection"]["entry_from_leader"] = False  # no leader crossing to go by: our own estimate only
     p.queue.push("RIGHT")
     lane = _lane(99, 0.0, 0.0, valid=False, status="no_lines")
-    p._start_path("RIGHT", p.odom.pose, lane, 3.0)
+    p.actions.start_path("RIGHT", p.odom.pose, lane, 3.0)
     points = p.path.path.points
-    lead_in = math.atan2(points[1][1] - points[0][1], points[1][0] - points[0][0])
-    assert lead_in == pytest.approx(0.0, abs=0.02)  # along the road, not along our drifted heading
-    p.p["road"]["use_grid"] = False
-    p._start_path("RIGHT", p.odom.pose, lane, 3.0)
-    points = p.path.path.points
-    assert math.atan2(points[1][1] - points[0][1], points[1][0] - points[0][0]) == pytest.approx(-0.2, abs=0.02)
+    return math.atan2(points[1][1] - points[0][1], points[1][0] - points[0][0])
+
+
+def test_the_intersection_path_is_laid_along_the_grid_road_not_our_heading():
+    assert _path_lead_in() == pytest.approx(0.0, abs=0.02)  # along the road, not along our drifted heading
+    assert _path_lead_in("road.use_grid=false") == pytest.approx(-0.2, abs=0.02)

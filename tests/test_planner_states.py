@@ -7,22 +7,22 @@ from pathlib import Path
 
 import pytest
 
+from services.planner import params as planner_params
 from services.planner import state_machine as sm
 from services.planner.core import Planner
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
 from shared import schema
-from shared.params import load_params
+from tests.planner_scenario import CAMERA_FORWARD
 
 DT = 1.0 / 30.0
-DEFAULTS = Path(__file__).resolve().parent.parent / "services/planner/defaults.yaml"
 
 
 class Rig:
     """Scripted inputs at 30 Hz: a lane, a stop line fixed on the ground, one tracker."""
 
-    def __init__(self):
-        self.params = load_params(DEFAULTS)
-        self.p = Planner(self.params, "prefer=aruco")
+    def __init__(self, *sets: str):
+        self.params = planner_params.load(sets=sets)
+        self.p = Planner(self.params, "prefer=aruco", camera_forward_m=CAMERA_FORWARD)
         self.t = 0.0
         self.seq = 0
         self.lane_valid = True
@@ -38,7 +38,7 @@ class Rig:
     def frame(self) -> None:
         stop = None
         if self.stop_at is not None:
-            ahead = self.stop_at - self.p.odom.distance - self.params["intersection"]["camera_forward_m"]
+            ahead = self.stop_at - self.p.odom.distance - CAMERA_FORWARD
             if 0.12 <= ahead <= 0.8:
                 stop = ahead
         lane = schema.LaneEstimate(seq=self.seq, stamp=self.t, valid=self.lane_valid, confidence=0.9,
@@ -70,7 +70,8 @@ class Rig:
 
 
 def drive_to(state: str, event: str) -> Rig:
-    rig = Rig()
+    # With the leader in view its trail steers us through a lane gap; lost means nothing to steer by.
+    rig = Rig("trail.enabled=false") if event == sm.EV_LANE_LOST else Rig()
     rig.run(1.0)
     assert rig.p.state == sm.FOLLOWING
     if state == sm.FOLLOWING:
@@ -113,9 +114,7 @@ def cause(rig: Rig, event: str) -> None:
     if event == sm.EV_INPUTS_STALE:
         rig.tracker_on = False
     elif event == sm.EV_LANE_LOST:
-        # With the leader in view its trail steers us through a lane gap; lost means nothing to steer by.
-        rig.p.p["trail"]["enabled"] = False
-        rig.lane_valid = False
+        rig.lane_valid = False  # and no trail to steer by: see drive_to
     elif event == sm.EV_LEADER_TOO_CLOSE:
         rig.tracker_on = True
         rig.place_leader(0.2, 0.0)
@@ -187,7 +186,7 @@ def test_stopped_commands_zero_and_stale_trackers_stop_within_the_watchdog_time(
     while rig.p.state != sm.STOPPED:
         rig.frame()
         frames += 1
-    assert frames * DT <= rig.params["watchdog"]["stale_s"] + 2 * DT
+    assert frames * DT <= rig.params.watchdog.stale_s + 2 * DT
     assert rig.p.reason == sm.INPUTS_STALE
     assert (rig.cmd.linear_mps, rig.cmd.angular_radps) == (0.0, 0.0)
 

@@ -1,4 +1,4 @@
-"""Unit tests of the planner's parts: PID, gap controller, Bézier turns, pure pursuit, queue, trackers, watchdog."""
+"""Unit tests of the planner's parts: PID, gap controller, Bézier turns, pure pursuit, queue, trackers."""
 
 from __future__ import annotations
 
@@ -11,7 +11,6 @@ from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
 from services.planner.odometry import Odometry, Pose
 from services.planner.trackers import KF1D, Policy, TrackerPolicy
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, intersection_curve, plan_through
-from services.planner.watchdog import Watchdog
 from shared import schema
 from shared.geometry import wrap_angle
 
@@ -352,19 +351,3 @@ def test_kf_wraps_angles():
     kf.update(math.pi - 0.05, 0.05)
     kf.update(-math.pi + 0.05, 0.05)
     assert abs(abs(kf.x[0]) - math.pi) < 0.06
-
-
-# --- watchdog ----------------------------------------------------------------------
-
-
-def test_watchdog_goes_stale_after_the_timeout_and_never_goes_back_in_time():
-    w = Watchdog(0.3)
-    assert w.stale(0.0) == [] and not w.fresh("lane", 0.0)
-    w.feed("lane", 1.0)
-    w.feed("lane", 0.5)  # out of order: ignored
-    assert w.fresh("lane", 1.29) and not w.fresh("lane", 1.31)
-    assert w.stale(1.31) == ["lane"]
-    w.forget("lane")
-    assert w.stale(5.0) == []
-    with pytest.raises(ValueError):
-        Watchdog(0.0)

@@ -5,10 +5,11 @@ from __future__ import annotations
 import argparse
 import sys
 
-from services.planner.node import DEFAULTS, main
+from services.planner import params as planner_params
+from services.planner.node import main
 from services.planner.trackers import Policy
 from shared.bus import add_bus_args, setup_logging
-from shared.params import ParamError, add_param_args, load_params
+from shared.params import ParamError, add_param_args
 
 
 def cli(argv=None) -> int:
@@ -22,8 +23,8 @@ def cli(argv=None) -> int:
     args = parser.parse_args(argv)
     log = setup_logging("planner", args.verbose)
     try:
-        params = load_params(DEFAULTS, args.params, args.set)
-        Policy.parse(args.policy or params["trackers"]["policy"])
+        params = planner_params.load(args.params, args.set)
+        Policy.parse(args.policy or params.trackers.policy)
     except (ParamError, ValueError) as err:
         log.error("%s", err)
         return 2

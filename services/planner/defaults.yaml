@@ -1,5 +1,10 @@
 # Planner defaults. Override per run: --params FILE or --set group.name=value.
 # Units: metres, seconds, radians, m/s, rad/s. Angles +left, as in shared/schema.py.
+# Typed in services/planner/params.py: every key here has a field there, and the reverse.
+# Not here, because another service must agree on them:
+# - gap.target_m 0.45 and gap.band_m 0.10 (camera to the leader's rear marker, "in band" is target +/- band):
+#   shared/contract.py FOLLOW_GAP, which the sim scores against; --set gap.target_m=... still overrides.
+# - the camera's place ahead of the axle: CameraInfo.camera_forward_m, from the bus (the sim's camera).
 
 trackers:
   policy: prefer=aruco,dolo   # or "fuse"; --policy on the command line sets this
@@ -29,8 +34,6 @@ speed:
   decel_mps2: 2.0
 
 gap:
-  target_m: 0.45              # camera to the leader's rear marker
-  band_m: 0.10                # "in band" is target +/- band
   kp: 1.2                     # (m/s) per metre of gap error
   rate_gain: 1.0              # weight of the closing rate (leader speed = own speed + gap rate)
   too_close_m: 0.25           # below: STOPPED (leader_too_close)
@@ -52,7 +55,6 @@ lane:
   min_speed_mps: 0.02         # below this no steering (and no integration)
 
 intersection:
-  camera_forward_m: 0.066     # lane service's stop-line distance is from the camera; the axle is this far behind
   approach_m: 0.60            # stop line (axle to line) within this -> APPROACHING_INTERSECTION
   min_sightings: 3            # frames a stop line must be seen before it counts (one false alarm is not a line)
   trigger_m: 0.05             # axle this far before the line -> start the manoeuvre

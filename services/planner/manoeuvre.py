@@ -90,7 +90,8 @@ class ManoeuvreDetector:
         self.edge_bearing_rad = edge_bearing_rad
         self.same_line_s = same_line_s
         self.camera_forward_m = camera_forward_m  # tracker fixes are from the camera, poses are the axle's
-        self.approach_window_m = 0.06  # leader samples this far before the line give its heading there (short: a bend may end at the line)
+        # Leader samples this far before the line give its heading there (short: a bend may end at the line).
+        self.approach_window_m = 0.06
         self._samples: collections.deque[_Sample] = collections.deque()
         self._lines: list[_Intersection] = []
         self.decisions: list[str] = []  # every decision, in order (for logs and tests)

@@ -1,4 +1,4 @@
-"""The planner on the bus: lane estimates and every tracker's targets in, Command and PlannerState out.
+"""The planner on the bus: lane estimates, every tracker's targets and CameraInfo in, Command and PlannerState out.
 
 One Command per lane frame, answering that frame's seq and stamp. Before
 answering frame N it waits (at most ``node.sync_wait_s``) until every live
@@ -7,29 +7,34 @@ the same inputs every run. A wall-clock watchdog stops the robot when lane
 frames stop coming; everything else (stale or vanished trackers) is the core's
 business, in frame time. Nothing a message can contain may take the node down:
 a fault in the core is logged and answered with a stop.
+
+Where the camera sits ahead of the axle comes from CameraInfo (the camera's own
+message), not from the planner's parameters: lane and tracker distances are from
+the camera. Until the first CameraInfo arrives every lane frame is answered with
+a stop (STOPPED, inputs_stale); the lane service has no estimate then either.
 """
 
 from __future__ import annotations
 
 import queue
 import time
-from pathlib import Path
 from typing import Optional
 
 from services.planner.core import Planner
+from services.planner.params import PlannerParams
 from shared import keys, schema
 from shared.bus import Node
 
-DEFAULTS = Path(__file__).with_name("defaults.yaml")
-
 
 class PlannerNode:
-    def __init__(self, node: Node, params: dict, policy: Optional[str]):
+    def __init__(self, node: Node, params: PlannerParams, policy: Optional[str]):
         self.node, self.params, self.policy = node, params, policy
         self.log = node.log
+        self.camera_forward_m: Optional[float] = None  # from CameraInfo
         self.planner = Planner(params, policy)
         self.lanes = node.subscribe(keys.LANE)
         self.targets = node.subscribe(keys.TRACKER_TARGET, tracker="*")
+        self.infos = node.subscribe(keys.CAMERA_INFO)
         self.cmd_pub = node.publisher(keys.PLANNER_CMD)
         self.state_pub = node.publisher(keys.PLANNER_STATE)
         self._alive_changes: queue.SimpleQueue = queue.SimpleQueue()
@@ -49,13 +54,14 @@ class PlannerNode:
         self.defaults_logged = 0
         self.last_answer: Optional[tuple[int, float]] = None
         self.faults = 0
+        self.warned_no_camera = False
 
     # --- the loop -------------------------------------------------------------
 
     def run(self) -> None:
-        np = self.params["node"]
-        self.log.info("planner up: policy %s, target gap %.2f m", self.planner.trackers.policy,
-                      self.params["gap"]["target_m"])
+        sync_wait_s = self.params.node.sync_wait_s
+        self.log.info("planner up: policy %s, target gap %.2f m; waiting for CameraInfo", self.planner.trackers.policy,
+                      self.params.gap.target_m)
         for item in self.node.events(timeout=0.01):
             self._drain_alive()
             if item is not None:
@@ -63,7 +69,10 @@ class PlannerNode:
                     self._on_lane(item.msg)
                 elif item.topic is keys.TRACKER_TARGET:
                     self._on_target(item.key, item.msg)
-            if self.pending_lane is not None and (self._synced() or time.monotonic() - self.pending_since > np["sync_wait_s"]):
+                elif item.topic is keys.CAMERA_INFO:
+                    self._on_camera_info(item.msg)
+            waited_out = time.monotonic() - self.pending_since > sync_wait_s
+            if self.pending_lane is not None and (self._synced() or waited_out):
                 self._answer()
             self._watchdog()
             self._publish_state_if_due()
@@ -84,6 +93,14 @@ class PlannerNode:
                 self.last_heard.pop(name, None)
             self.log.info("tracker %s %s", name, "is alive" if up else "vanished")
             self.planner.set_tracker_alive(name, up)
+
+    def _on_camera_info(self, info: schema.CameraInfo) -> None:
+        if info.camera_forward_m == self.camera_forward_m:
+            return
+        self.log.info("CameraInfo: camera %.3f m ahead of the axle%s", info.camera_forward_m,
+                      "" if self.camera_forward_m is None else f" (was {self.camera_forward_m:.3f} m)")
+        self.camera_forward_m = info.camera_forward_m
+        self.planner.set_camera_forward(info.camera_forward_m)
 
     def _on_lane(self, lane: schema.LaneEstimate) -> None:
         self.last_lane_wall = time.monotonic()
@@ -110,9 +127,16 @@ class PlannerNode:
         # Targets already here but not yet taken from their queue belong to this answer too.
         while (got := self.targets.take()) is not None:
             self._on_target(got.key, got.msg)
+        while (got := self.infos.take()) is not None:  # a frame never runs ahead of its camera
+            self._on_camera_info(got.msg)
         if self.last_answer is not None and (lane.seq < self.last_answer[0] or lane.stamp < self.last_answer[1]):
-            self.log.info("frame seq went back (%d after %d): new episode, planner reset", lane.seq, self.last_answer[0])
+            self.log.info("frame seq went back (%d after %d): new episode, planner reset",
+                          lane.seq, self.last_answer[0])
             self._reset()
+        if self.camera_forward_m is None and not self.warned_no_camera:
+            self.warned_no_camera = True
+            self.log.warning("no CameraInfo on %s yet: answering lane frames with a stop until it comes",
+                             keys.CAMERA_INFO.key(self.node.robot))
         targets, self.new_targets = self.new_targets, []
         try:
             cmd, state = self.planner.step(lane, targets)
@@ -130,7 +154,7 @@ class PlannerNode:
 
     def _reset(self) -> None:
         old = self.planner
-        self.planner = Planner(self.params, self.policy)
+        self.planner = Planner(self.params, self.policy, self.camera_forward_m)
         for name in self.alive:
             self.planner.set_tracker_alive(name, True)
         self.last_done = 0
@@ -140,10 +164,10 @@ class PlannerNode:
     def _watchdog(self) -> None:
         if self.stale_tripped or self.last_answer is None:
             return
-        if time.monotonic() - self.last_lane_wall > self.params["watchdog"]["stale_s"]:
+        if time.monotonic() - self.last_lane_wall > self.params.watchdog.stale_s:
             self.stale_tripped = True
             cmd, state = self.planner.inputs_stale()
-            self.log.warning("no lane estimate for %.1f s: stopping", self.params["watchdog"]["stale_s"])
+            self.log.warning("no lane estimate for %.1f s: stopping", self.params.watchdog.stale_s)
             self.cmd_pub.put(cmd)
             self._maybe_publish_state(state, force=True)
 
@@ -161,7 +185,7 @@ class PlannerNode:
             self.state_pub.put(state)
 
     def _publish_state_if_due(self) -> None:
-        period = 1.0 / max(self.params["node"]["state_hz"], 1e-3)
+        period = 1.0 / max(self.params.node.state_hz, 1e-3)
         if time.monotonic() - self.last_state_wall >= period:
             seq, stamp = self.last_answer or (0, 0.0)
             self.last_state_wall = time.monotonic()
@@ -179,7 +203,7 @@ class PlannerNode:
                           self.planner.turns_taken[-1], gap, state.state, list(state.queue) or "[]")
 
 
-def main(args, params: dict) -> int:
+def main(args, params: PlannerParams) -> int:
     with Node("planner", args) as node:
         PlannerNode(node, params, args.policy).run()
     return 0

@@ -106,7 +106,8 @@ TABLE: tuple[Transition, ...] = (
                "an approach or a turn in progress is finished first"),
     # Intersections.
     Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_LEFT, TURNING_LEFT, "stop line reached, queue says LEFT"),
-    Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_RIGHT, TURNING_RIGHT, "stop line reached, queue says RIGHT"),
+    Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_RIGHT, TURNING_RIGHT,
+               "stop line reached, queue says RIGHT"),
     Transition((APPROACHING_INTERSECTION,), EV_AT_STOP_LINE_STRAIGHT, GOING_STRAIGHT,
                "stop line reached, queue says STRAIGHT"),
     Transition(MANOEUVRES, EV_MANOEUVRE_DONE, MOVING_IN_LANE, "end of the intersection path"),

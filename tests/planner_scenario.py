@@ -25,10 +25,18 @@ from shared.geometry import wrap_angle
 
 TILE = 0.585
 LANE_OFFSET = 0.117
-CAMERA_FORWARD = 0.066
+CAMERA_FORWARD = 0.066  # camera ahead of the axle: gym-duckietown's, which the sim's CameraInfo carries
 ROBOT_RESPONSE = (0.15, 0.20, 0.25)  # dead time, speed and yaw-rate lags (s): gym-duckietown DB18
 MARKER_BEHIND = 0.09  # leader's rear marker behind its axle
 FRAME_DT = 1.0 / 30.0
+
+
+def camera_info(seq: int = 0, stamp: float = 0.0) -> schema.CameraInfo:
+    """The CameraInfo a planner in this world gets. It reads only where the camera sits on the robot;
+    the intrinsics are the sim's 640x480 camera, roughly, to make a valid message."""
+    return schema.CameraInfo(seq=seq, stamp=stamp, width=640, height=480, K=[290.0, 0.0, 319.5, 0.0, 290.0, 239.5,
+                             0.0, 0.0, 1.0], camera_height_m=0.108, camera_pitch_rad=math.radians(19.15),
+                             camera_forward_m=CAMERA_FORWARD)
 
 
 @dataclass

@@ -1,0 +1,92 @@
+"""The command law: forward speed and yaw rate for the state the machine is in.
+
+Speed: the gap controller when the leader is in view, else cruise; capped per
+state, rate-limited (stops are immediate). Steering: pure pursuit on the
+intersection path in a manoeuvre; on the remembered lane centre along the road
+grid in the last stretch to a stop line; pure pursuit on the leader's trail
+where it reaches ahead; else the lane PID.
+"""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from services.planner import state_machine as sm
+from services.planner.control import GapController, LaneController, RateLimiter, clamp
+from services.planner.lane_watch import LaneWatch
+from services.planner.odometry import Odometry, Pose
+from services.planner.params import PlannerParams
+from services.planner.trackers import Leader
+from services.planner.trail import LeaderTrail
+from services.planner.turns import PurePursuit
+from shared import schema
+from shared.geometry import wrap_angle
+
+HOLD_DECAY = 0.8  # per frame without a lane estimate, of the last yaw rate held (a dashed line's gap)
+
+
+class CommandLaw:
+    def __init__(self, p: PlannerParams, odom: Odometry, lanes: LaneWatch, trail: LeaderTrail):
+        self.p, self.odom, self.lanes, self.trail = p, odom, lanes, trail
+        lp = p.lane
+        self.lane_ctl = LaneController(lp.kp, lp.ki, lp.kd, lp.lookahead_m, lp.omega_max, lp.i_limit, lp.d_tau_s,
+                                       lp.min_speed_mps)
+        self.gap_ctl = GapController(p.gap.target_m, p.gap.band_m, p.gap.kp, p.speed.max_mps, p.gap.rate_gain)
+        self.speed = RateLimiter(p.speed.accel_mps2, p.speed.decel_mps2)
+
+    def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
+                path: Optional[PurePursuit], last_omega: float) -> tuple[float, float]:
+        if state == sm.STOPPED:
+            self.speed.reset()
+            return 0.0, 0.0
+        v = self.speed.update(min(self._target_speed(state, leader), self.p.speed.max_mps), dt)
+        if state in sm.MANOEUVRES and path is not None:
+            omega_max = self.p.lane.omega_max
+            return v, clamp(v * path.curvature(pose), -omega_max, omega_max)
+        virtual = self._approach_lane(pose) if state == sm.APPROACHING_INTERSECTION else None
+        kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None else None
+        if virtual is not None:
+            # The last stretch to a stop line is straight road along the grid. The leader's trail turns
+            # into the intersection there (following it would cut the corner before the line), and the
+            # lane estimate weakens as the lines end: steer on the remembered lane centre instead.
+            omega = self.lane_ctl.update(virtual[0], virtual[1], v, dt)
+        elif kappa is not None:
+            # The leader's trail is the lane where it counts (curves); the PID only keeps its state warm.
+            omega = v * kappa
+            self.lane_ctl.reset()
+        elif lane.valid:
+            omega = self.lane_ctl.update(lane.lateral_offset_m, lane.heading_rad, v, dt)
+        else:
+            # No estimate this frame: hold the last yaw rate briefly (a dashed line's gap), decaying.
+            omega = last_omega * HOLD_DECAY
+        return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
+
+    def _target_speed(self, state: str, leader: Optional[Leader]) -> float:
+        sp = self.p.speed
+        if leader is not None:
+            v_target = self.gap_ctl.speed(leader.distance_m, leader.distance_rate_mps, self.odom.speed)
+        else:
+            v_target = sp.cruise_mps
+        if state == sm.MOVING_IN_LANE:
+            v_target = min(v_target, sp.cruise_mps) if leader is None else v_target
+        if state == sm.APPROACHING_INTERSECTION:
+            if leader is not None and leader.distance_m >= self.p.gap.target_m - self.p.gap.band_m:
+                # A leader turning in the intersection ahead brings its marker closer in a straight line,
+                # which reads as a leader slowing down; unless the gap is short, keep rolling to the line.
+                v_target = max(v_target, sp.approach_min_mps)
+            v_target = min(v_target, sp.approach_mps)
+        if state in sm.MANOEUVRES:
+            v_target = min(v_target, sp.turn_mps)
+        return v_target
+
+    def _approach_lane(self, pose: Pose) -> Optional[tuple[float, float]]:
+        """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
+        if not self.p.road.approach_on_grid:
+            return None
+        road, offset = self.lanes.grid_lane(pose, self.odom.distance)
+        return None if offset is None else (offset, wrap_angle(pose.theta - road))
+
+    def _trail_curvature(self) -> Optional[float]:
+        """Pure pursuit on the trail from where we will be once the commands in flight have acted."""
+        ahead = self.odom.predict(self.p.robot.delay_s)
+        return self.trail.curvature(ahead, self.p.trail.lookahead_m)

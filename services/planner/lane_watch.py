@@ -1,0 +1,58 @@
+"""Lane bookkeeping: how long the lane estimate has been missing, and the road grid from good estimates."""
+
+from __future__ import annotations
+
+import math
+from typing import Optional
+
+from services.planner.odometry import Pose
+from services.planner.params import Road
+from services.planner.road import RoadGrid
+from shared import schema
+
+
+class LaneWatch:
+    def __init__(self, p: Road):
+        self.p = p
+        self.grid = RoadGrid()  # the roads' directions in the odometry frame, from good lane estimates
+        self.invalid_since: Optional[float] = None  # frame time the lane estimate went missing
+
+    def note(self, guided: bool, now: float) -> None:
+        """Start or stop the lane-lost clock. ``guided``: a valid lane estimate, or something that steers
+        instead (an intersection path, the leader's trail)."""
+        if guided:
+            # Inside an intersection the path needs no lane; the clock starts again on the exit road.
+            self.invalid_since = None
+        elif self.invalid_since is None:
+            self.invalid_since = now
+
+    def invalid_for(self, now: float) -> Optional[float]:
+        return None if self.invalid_since is None else now - self.invalid_since
+
+    def fold_in(self, lane: schema.LaneEstimate, pose: Pose, distance: float, turning_radps: float,
+                along_grid: bool) -> None:
+        """A good lane estimate on straight road moves the grid and leaves a lane-centre point.
+
+        ``along_grid``: we are in a lane state and on no intersection path; in bends and intersections,
+        and on weak estimates, the lane is not along the grid.
+        """
+        p = self.p
+        good = (lane.valid and lane.status == "ok" and lane.confidence >= p.min_confidence
+                and abs(lane.heading_rad) < p.max_heading_rad and abs(turning_radps) < p.max_turn_radps
+                and (lane.stop_line_distance_m is None or lane.stop_line_distance_m > p.min_stop_line_m))
+        if not good or not along_grid:
+            return
+        road_theta = pose.theta - lane.heading_rad
+        self.grid.fold_in(road_theta, p.weight)
+        road = self.grid.road(road_theta)
+        d = lane.lateral_offset_m  # the lane centre is d to our right
+        self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance)
+
+    def grid_lane(self, pose: Pose, distance: float) -> tuple[float, Optional[float]]:
+        """The grid road nearest our heading, and our offset from the remembered lane centre (None: too old)."""
+        road = self.grid.road(pose.theta)
+        return road, self.grid.offset_of(pose.x, pose.y, road, distance, self.p.memory_m)
+
+    def new_street(self) -> None:
+        """Through an intersection: the remembered lane centre belongs to the street left behind."""
+        self.grid.centre = None

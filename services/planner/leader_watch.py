@@ -1,0 +1,41 @@
+"""Leader bookkeeping the events read: how long it has been out of view, and the too-close latch."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+from services.planner.params import Gap
+from services.planner.params import Leader as LeaderParams
+from services.planner.trackers import Leader
+
+
+class LeaderWatch:
+    def __init__(self, gap: Gap, leader: LeaderParams):
+        self.gap, self.leader = gap, leader
+        self.started_at: Optional[float] = None  # the first frame: "unseen" counts from there
+        self.last_seen: Optional[float] = None
+        self.too_close = False
+
+    def start(self, now: float) -> None:
+        if self.started_at is None:
+            self.started_at = now
+
+    def saw(self, now: float) -> None:
+        self.last_seen = now
+
+    def unseen_for(self, now: float) -> float:
+        return now - (self.last_seen if self.last_seen is not None else self.started_at)
+
+    def judge_gap(self, leader: Optional[Leader], now: float) -> None:
+        """Latch "too close" below ``gap.too_close_m``, release it above ``gap.resume_m``."""
+        if leader is not None and now - leader.seen_at <= self.gap.too_close_fresh_s:
+            # Judged on a measurement, not on the filter coasting: through a turn the straight-line
+            # distance shrinks, and half a second of that closing rate extrapolated reads as "too close".
+            if leader.distance_m < self.gap.too_close_m:
+                self.too_close = True
+            elif leader.distance_m > self.gap.resume_m:
+                self.too_close = False
+
+    def forget_if_lost(self, leader: Optional[Leader], now: float) -> None:
+        if leader is None and self.too_close and self.unseen_for(now) > self.leader.lost_s:
+            self.too_close = False  # cannot be too close to what is gone; "lost" takes over
