@@ -210,6 +210,10 @@ class Target(Stamped, kw_only=True):
     corners: list[list[float]] = []  # marker corners (x, y) px, when the tracker has them
     reprojection_error_px: NonNeg = 0.0
     processing_ms: NonNeg = 0.0
+    # One probability per bin (shared.bins order) when the tracker classifies the
+    # bins itself; empty when the bins were computed from distance and yaw.
+    distance_bin_probs: Annotated[list[Unit], msgspec.Meta(max_length=5)] = []
+    rotation_bin_probs: Annotated[list[Unit], msgspec.Meta(max_length=5)] = []
 
 
 # --- control ----------------------------------------------------------------------

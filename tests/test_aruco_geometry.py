@@ -14,7 +14,7 @@ import pytest
 
 from services.tracker import pose
 from services.tracker.aruco import ArucoEstimator
-from services.tracker.synthetic import marker_pose_camera, render_marker, sim_like_camera
+from tests.synthetic_marker import marker_pose_camera, render_marker, sim_like_camera
 
 CAMERA = sim_like_camera()
 SIZE = 0.05

@@ -20,9 +20,9 @@ import pytest
 
 from services.tracker.aruco import ArucoEstimator
 from services.tracker.node import DEFAULTS, FrameTracker
-from services.tracker.synthetic import marker_texture
 from shared import params, schema
 from shared.camera import Camera
+from tests.synthetic_marker import marker_texture
 
 DATA = Path(__file__).parent / "data" / "aruco"
 INDEX = {f["name"]: f for f in json.loads((DATA / "frames.json").read_text())}

@@ -7,10 +7,10 @@ import time
 import numpy as np
 import pytest
 
-from services.tracker.synthetic import render_marker, sim_like_camera
 from shared import keys, schema
 from shared.bus import Node
 from tests.procs import MAIN_PYTHON
+from tests.synthetic_marker import render_marker, sim_like_camera
 
 CAMERA = sim_like_camera()
 

@@ -21,6 +21,7 @@ from services.tracker import pose
 from services.tracker.edges import refine_corners
 from services.tracker.estimator import Estimate
 from shared.camera import Camera
+from shared.contract import LEADER_MARKER
 
 DICTIONARIES = {"DICT_4X4_50": cv2.aruco.DICT_4X4_50}
 
@@ -46,11 +47,12 @@ def detector_parameters(settings: dict) -> cv2.aruco.DetectorParameters:
 
 
 class ArucoEstimator:
-    def __init__(self, marker_id: int = 0, marker_size_m: float = 0.05, *, dictionary: str = "DICT_4X4_50",
-                 detector: Optional[dict] = None, roi_margin: float = 1.5, roi_min_px: int = 48,
-                 continuity_s: float = 0.5, confidence_side_px: float = 30.0,
-                 confidence_error_px: float = 1.0, edge_refine: bool = True, upright: bool = True,
-                 disambiguation: pose.Disambiguation = pose.Disambiguation()):
+    # The marker defaults to the one the sim puts on the leader (shared/contract.py).
+    def __init__(self, marker_id: int = LEADER_MARKER.id, marker_size_m: float = LEADER_MARKER.size_m, *,
+                 dictionary: str = LEADER_MARKER.dictionary, detector: Optional[dict] = None,
+                 roi_margin: float = 1.5, roi_min_px: int = 48, continuity_s: float = 0.5,
+                 confidence_side_px: float = 30.0, confidence_error_px: float = 1.0, edge_refine: bool = True,
+                 upright: bool = True, disambiguation: pose.Disambiguation = pose.Disambiguation()):
         if dictionary not in DICTIONARIES:
             raise ValueError(f"dictionary {dictionary!r} unknown; known: {', '.join(DICTIONARIES)}")
         if marker_size_m <= 0:
@@ -73,7 +75,12 @@ class ArucoEstimator:
 
     @classmethod
     def from_params(cls, params: dict) -> "ArucoEstimator":
-        p = dict(params)
+        """From defaults.yaml's ``aruco`` group. A marker key left null there is
+        the contract's (shared/contract.py); ``threads`` is the node's business."""
+        p = {key: value for key, value in params.items() if key != "threads"}
+        for key in ("marker_id", "marker_size_m", "dictionary"):
+            if key in p and p[key] is None:
+                del p[key]
         rule = p.pop("disambiguation", {}) or {}
         return cls(disambiguation=pose.Disambiguation(**rule), **p)
 

@@ -1,14 +1,20 @@
-# Tracker service defaults. Override per run with --params FILE or --set a.b=value;
-# --marker-id and --marker-size are shorthands for aruco.marker_id / marker_size_m.
-
-# OpenCV worker threads. One: the machine is shared, and one core already gives
-# several hundred frames/s at 640x480.
-threads: 1
+# Tracker service defaults: one group per mode (services/tracker/modes.py).
+# Override per run with --params FILE or --set a.b=value; a mode's options
+# are shorthands for keys of its group (--marker-id is aruco.marker_id).
 
 aruco:
-  marker_id: 0            # the leader's rear marker (the sim's default id)
-  marker_size_m: 0.05     # black square's side, without the white margin
-  dictionary: DICT_4X4_50
+  # Threads this mode may use (services/tracker/threads.py). One OpenCV thread:
+  # the machine is shared, and one core already gives several hundred frames/s
+  # at 640x480. A neural mode's group adds onnx_intra_op (onnxruntime's
+  # intra-op threads).
+  threads:
+    opencv: 1
+  # The leader's rear marker. null: the one shared/contract.py's LEADER_MARKER
+  # says the sim draws (id 0, 5 cm black square, DICT_4X4_50), so the two cannot
+  # drift apart; set a value only to follow another marker.
+  marker_id: null
+  marker_size_m: null     # the black square's side, without the white margin
+  dictionary: null
   # Search a window around last frame's marker first: this much of the marker's
   # size on every side, and at least this many pixels across (0: whole frame always).
   roi_margin: 1.5

@@ -17,9 +17,8 @@ import time
 from pathlib import Path
 from typing import Optional
 
-import cv2
-
-from services.tracker.estimator import MODES, Estimator
+from services.tracker import modes
+from services.tracker.estimator import Estimator
 from shared import keys, schema
 from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
@@ -80,29 +79,24 @@ class FrameTracker:
 
 def build_parser() -> argparse.ArgumentParser:
     # The estimator is a positional word (`services.tracker aruco`) so that the
-    # bus flags stay the same in every program, --mode (Zenoh's) included.
+    # bus flags stay the same in every program, --mode (Zenoh's) included. Each
+    # mode adds its own options (modes.py); another mode's option is an error.
     parser = argparse.ArgumentParser(prog="python -m services.tracker", description=__doc__.split("\n")[0])
     add_bus_args(parser)
-    parser.add_argument("tracker_mode", nargs="?", choices=sorted(MODES), default="aruco", metavar="MODE",
-                        help=f"which estimator: {', '.join(sorted(MODES))} (default aruco)")
+    names = sorted(modes.MODES)
+    parser.add_argument("tracker_mode", nargs="?", choices=names, default="aruco", metavar="MODE",
+                        help=f"which estimator: {', '.join(names)} (default aruco)")
     parser.add_argument("--name", default=None,
                         help="tracker name in keys and liveliness (default: the mode); two trackers need two names")
-    parser.add_argument("--marker-id", type=int, default=None, help="ArUco id to follow (aruco.marker_id)")
-    parser.add_argument("--marker-size", type=float, default=None, help="marker side in metres (aruco.marker_size_m)")
     parser.add_argument("-v", "--verbose", action="store_true")
     params_mod.add_param_args(parser)
+    modes.add_arguments(parser)
     return parser
 
 
-def make_estimator(mode: str, params: dict, marker_id: Optional[int] = None,
-                   marker_size: Optional[float] = None) -> Estimator:
-    mode_params = dict(params.get(mode, {}))
-    if mode == "aruco":
-        if marker_id is not None:
-            mode_params["marker_id"] = marker_id
-        if marker_size is not None:
-            mode_params["marker_size_m"] = marker_size
-    return MODES[mode](mode_params)
+def make_estimator(mode: str, params: dict, args: argparse.Namespace) -> Estimator:
+    """Mode ``mode``'s estimator from the loaded parameters and its command-line options."""
+    return modes.MODES[mode].build(modes.mode_params(mode, params, args))
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,8 +104,7 @@ def run(args: argparse.Namespace) -> int:
     name = args.name or mode
     log = setup_logging(f"tracker/{name}", args.verbose)
     params = params_mod.load_params(DEFAULTS, args.params, args.set)
-    cv2.setNumThreads(int(params.get("threads", 1)))
-    tracker = FrameTracker(name, make_estimator(mode, params, args.marker_id, args.marker_size), log)
+    tracker = FrameTracker(name, make_estimator(mode, params, args), log)
     with Node(f"tracker/{name}", args) as node:
         targets = node.publisher(keys.TRACKER_TARGET, tracker=name)
         log.info("mode %s publishing on %s", mode, targets.key)
@@ -121,4 +114,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    return run(build_parser().parse_args(argv))
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        modes.check_options(args.tracker_mode, args)
+    except ValueError as err:
+        parser.error(str(err))
+    return run(args)

@@ -1,14 +1,18 @@
-"""ArUco tracker against sim ground truth: accuracy by range, detection rate, speed.
+"""A tracker mode against sim ground truth: accuracy by range, detection rate, speed.
 
-    .venv/bin/python -m benchmarks.aruco_accuracy runs/aruco/*.dfrec \\
+    .venv/bin/python -m benchmarks.tracker_accuracy --mode aruco runs/aruco/*.dfrec \\
         --plot docs/aruco_error_vs_range.png --markdown docs/aruco_table.md
 
 Reads recordings (``duckiefollow dataset`` or ``duckiefollow record`` output:
-camera, camera info and sim truth), runs the pure estimator on every frame in
-order (so continuity works as it does live), and compares with GroundTruth.
-Speed is timed separately on the same frames, one OpenCV thread, twice: with the
-search window around last frame's marker (as the service runs) and searching
-the whole frame every time (the worst case, as after losing the marker).
+camera, camera info and sim truth), runs the mode's pure estimator (built as the
+tracker service builds it, from defaults.yaml's group for the mode and the
+mode's own options) on every frame in order (so history works as it does
+live), and compares with GroundTruth: distance, bearing and yaw error, detection
+rate where the marker is visible, false detections where it is not. Speed is
+timed separately on the same frames with the mode's thread settings, once per
+variant the mode has (ArUco: with the search window around last frame's marker,
+as the service runs, and searching the whole frame every time, the worst case,
+as after losing the marker).
 """
 
 from __future__ import annotations
@@ -23,11 +27,11 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Optional
 
-import cv2
 import numpy as np
 
-from services.tracker.aruco import ArucoEstimator
+from services.tracker import modes
 from services.tracker.node import DEFAULTS
+from services.tracker.threads import Threads
 from shared import params as params_mod
 from shared.camera import Camera
 from shared.images import to_bgr
@@ -35,6 +39,10 @@ from shared.recording import frames_with_truth
 
 GOALS = {"distance_cm": 2.0, "yaw_deg": 5.0, "bearing_deg": 2.0, "detection_rate": 0.95, "fps": 300.0}
 RANGE_EDGES_M = (0.0, 0.25, 0.45, 0.70, 1.00, 1.50)  # shared.bins edges, plus a band beyond 1 m
+# Per mode, what the speed rows time: (label, overrides of the mode's group). The
+# first row is the one held to the goal. A mode not listed is timed as configured.
+TIMING = {"aruco": [("search window", {}), ("whole-frame search every frame", {"roi_margin": 0.0})]}
+TITLES = {"aruco": "ArUco tracker vs sim ground truth (DICT_4X4_50, 5 cm, 640×480)"}
 
 
 @dataclass
@@ -58,16 +66,17 @@ def _wrap_deg(rad: float) -> float:
 TIMING_FRAMES_PER_RECORDING = 200  # consecutive, so the search window behaves as live
 
 
-def evaluate(paths: list[Path], aruco_params: dict) -> tuple[list[Row], list[tuple[np.ndarray, Camera]]]:
+def evaluate(paths: list[Path], mode: modes.Mode, group: dict) -> tuple[list[Row], list[tuple[np.ndarray, Camera]]]:
     rows, frames = [], []
     for path in paths:
-        estimator = ArucoEstimator.from_params(aruco_params)  # fresh history per episode
+        estimator = mode.build(group)  # fresh history per episode
         kept = 0
         for frame in frames_with_truth(path):
             truth = frame.truth
             if truth is None or frame.info is None:
                 continue
-            bgr, camera = to_bgr(frame.image), Camera.from_info(frame.info)
+            bgr = to_bgr(frame.image)
+            camera = Camera.from_info(frame.info).scaled_to(bgr.shape[1], bgr.shape[0])
             if kept < TIMING_FRAMES_PER_RECORDING:
                 frames.append((bgr, camera))
                 kept += 1
@@ -78,19 +87,18 @@ def evaluate(paths: list[Path], aruco_params: dict) -> tuple[list[Row], list[tup
                 row.distance_error_m = est.distance_m - truth.leader_distance_m
                 row.bearing_error_deg = _wrap_deg(est.bearing_rad - truth.leader_bearing_rad)
                 row.yaw_error_deg = _wrap_deg(est.yaw_rad - truth.leader_yaw_rad)
-                if truth.marker_corners:
+                if truth.marker_corners and est.corners:
                     row.corner_error_px = float(np.mean(np.linalg.norm(
                         np.asarray(est.corners) - np.asarray(truth.marker_corners), axis=1)))
             rows.append(row)
     return rows, frames
 
 
-def time_frames(frames, aruco_params: dict, window: bool, repeats: int = 3) -> float:
-    """Best-of-``repeats`` mean ms per frame of ``estimate`` (gray, detect, pose)."""
-    params = dict(aruco_params, roi_margin=aruco_params["roi_margin"] if window else 0.0)
+def time_frames(frames, mode: modes.Mode, group: dict, repeats: int = 3) -> float:
+    """Best-of-``repeats`` mean ms per frame of ``estimate`` (for ArUco: gray, detect, pose)."""
     best = math.inf
     for _ in range(repeats):
-        estimator = ArucoEstimator.from_params(params)
+        estimator = mode.build(group)
         start = time.perf_counter()
         for i, (bgr, camera) in enumerate(frames):
             estimator.estimate(bgr, camera, i / 30.0)
@@ -125,9 +133,22 @@ def _fmt(value, digits=2) -> str:
     return f"{value:.{digits}f}"
 
 
+def _speed_rows(speeds: list[tuple[str, float]], frame_size: tuple[int, int], threads: int) -> list[str]:
+    """One table row per timed variant; the first carries the frame size, threads and the goal."""
+    rows = []
+    for i, (label, ms) in enumerate(speeds):
+        if i == 0:
+            head = f"{frame_size[0]}×{frame_size[1]}, {threads} thread{'' if threads == 1 else 's'}, {label}"
+            rows.append(f"| frames/s, {head} | {1000 / ms:.0f} ({ms:.2f} ms) | ≥ {GOALS['fps']:.0f} |")
+        else:
+            rows.append(f"| frames/s, {label} | {1000 / ms:.0f} ({ms:.2f} ms) | |")
+    return rows
+
+
 def markdown(summary_1m: dict, bands: list[dict], false_positives: int, not_visible: int,
-             ms_window: float, ms_full: float, n_frames: int, recordings: list[str]) -> str:
+             speed_rows: list[str], n_frames: int, recordings: list[str]) -> str:
     s = summary_1m
+    rate = s["detection_rate"]
     lines = [
         f"Over {n_frames} sim frames from {len(recordings)} recordings ({', '.join(recordings)}); "
         f"errors are medians of |estimate − truth| over frames where the marker is visible and detected.",
@@ -135,15 +156,16 @@ def markdown(summary_1m: dict, bands: list[dict], false_positives: int, not_visi
         "| within 1 m | measured | goal |",
         "|---|---|---|",
         f"| distance error | {_fmt(s['distance_cm'])} cm | ≤ {GOALS['distance_cm']:.0f} cm |",
-        f"| relative-yaw error | {_fmt(s['yaw_deg'])}° (p90 {_fmt(s['yaw_p90_deg'], 1)}°) | ≤ {GOALS['yaw_deg']:.0f}° |",
+        f"| relative-yaw error | {_fmt(s['yaw_deg'])}° (p90 {_fmt(s['yaw_p90_deg'], 1)}°) | "
+        f"≤ {GOALS['yaw_deg']:.0f}° |",
         f"| bearing error | {_fmt(s['bearing_deg'], 3)}° | ≤ {GOALS['bearing_deg']:.0f}° |",
-        f"| detection rate (marker visible) | {_fmt(100 * s['detection_rate'] if s['detection_rate'] is not None else None, 1)} % "
+        f"| detection rate (marker visible) | {_fmt(100 * rate if rate is not None else None, 1)} % "
         f"({s['detected']}/{s['visible_frames']}) | ≥ {100 * GOALS['detection_rate']:.0f} % |",
-        f"| frames/s, 640×480, 1 thread, search window | {1000 / ms_window:.0f} ({ms_window:.2f} ms) | ≥ {GOALS['fps']:.0f} |",
-        f"| frames/s, whole-frame search every frame | {1000 / ms_full:.0f} ({ms_full:.2f} ms) | |",
+        *speed_rows,
         f"| false detections (marker not visible) | {false_positives}/{not_visible} | |",
         "",
-        "| range (m) | frames | detected | distance (cm) | bearing (°) | yaw (°) | yaw p90 (°) | corner (px) | ambiguous |",
+        "| range (m) | frames | detected | distance (cm) | bearing (°) | yaw (°) | yaw p90 (°) | corner (px) "
+        "| ambiguous |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for b in bands:
@@ -152,11 +174,12 @@ def markdown(summary_1m: dict, bands: list[dict], false_positives: int, not_visi
             f"| {b['range_m'][0]:.2f}–{b['range_m'][1]:.2f} | {b['visible_frames']} | "
             f"{_fmt(None if rate is None else 100 * rate, 1)} % | {_fmt(b['distance_cm'])} | "
             f"{_fmt(b['bearing_deg'], 3)} | {_fmt(b['yaw_deg'])} | {_fmt(b['yaw_p90_deg'], 1)} | "
-            f"{_fmt(b['corner_px'])} | {_fmt(None if b['ambiguous_share'] is None else 100 * b['ambiguous_share'], 0)} % |")
+            f"{_fmt(b['corner_px'])} | "
+            f"{_fmt(None if b['ambiguous_share'] is None else 100 * b['ambiguous_share'], 0)} % |")
     return "\n".join(lines) + "\n"
 
 
-def plot(rows: list[Row], path: Path) -> None:
+def plot(rows: list[Row], path: Path, title: str) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -195,7 +218,7 @@ def plot(rows: list[Row], path: Path) -> None:
     axes[-1].set_ylim(0, 105)
     axes[-1].set_xlabel("true distance, camera to marker (m)")
     axes[-1].axvline(1.0, color="k", linewidth=0.8)
-    fig.suptitle("ArUco tracker vs sim ground truth (DICT_4X4_50, 5 cm, 640×480)")
+    fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -204,17 +227,23 @@ def plot(rows: list[Row], path: Path) -> None:
 def main(argv: Optional[list[str]] = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("recordings", nargs="+", type=Path)
+    parser.add_argument("--mode", choices=sorted(modes.MODES), default="aruco",
+                        help="the tracker mode to measure (default aruco)")
     parser.add_argument("--max-range", type=float, default=1.0, help="acceptance range, metres")
     parser.add_argument("--plot", type=Path, default=None, help="write the error-vs-range PNG here")
     parser.add_argument("--markdown", type=Path, default=None, help="write the results table here")
     parser.add_argument("--json", type=Path, default=None, help="write the summary as JSON here")
     parser.add_argument("--no-timing", action="store_true")
     params_mod.add_param_args(parser)
+    modes.add_arguments(parser)
     args = parser.parse_args(argv)
-    cv2.setNumThreads(1)
-    aruco_params = params_mod.load_params(DEFAULTS, args.params, args.set)["aruco"]
+    try:
+        group = modes.mode_params(args.mode, params_mod.load_params(DEFAULTS, args.params, args.set), args)
+    except ValueError as err:
+        parser.error(str(err))
+    mode = modes.MODES[args.mode]
 
-    rows, frames = evaluate(args.recordings, aruco_params)
+    rows, frames = evaluate(args.recordings, mode, group)
     if not rows:
         print("no frames with ground truth in those recordings", file=sys.stderr)
         return 2
@@ -222,22 +251,23 @@ def main(argv: Optional[list[str]] = None) -> int:
     bands = [summarize(rows, lo, hi) for lo, hi in zip(RANGE_EDGES_M[:-1], RANGE_EDGES_M[1:])]
     unseen = [r for r in rows if not r.visible]
     false_positives = sum(r.found for r in unseen)
-    ms_window = ms_full = float("nan")
-    if not args.no_timing:
-        ms_window = time_frames(frames, aruco_params, window=True)
-        ms_full = time_frames(frames, aruco_params, window=False)
-    table = markdown(within, bands, false_positives, len(unseen), ms_window, ms_full, len(rows),
+    variants = TIMING.get(args.mode, [("as configured", {})])
+    speeds = [(label, float("nan") if args.no_timing else time_frames(frames, mode, dict(group, **overrides)))
+              for label, overrides in variants]
+    frame_size = (frames[0][0].shape[1], frames[0][0].shape[0])
+    table = markdown(within, bands, false_positives, len(unseen),
+                     _speed_rows(speeds, frame_size, Threads.from_params(group.get("threads")).opencv), len(rows),
                      sorted({r.recording for r in rows}))
     print(table)
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)
         args.markdown.write_text(table)
     if args.plot:
-        plot(rows, args.plot)
+        plot(rows, args.plot, TITLES.get(args.mode, f"{args.mode} tracker vs sim ground truth"))
         print(f"plot: {args.plot}")
     if args.json:
         args.json.write_text(json.dumps({"within": within, "bands": bands, "false_positives": false_positives,
-                                         "ms_window": ms_window, "ms_full": ms_full,
+                                         "mode": args.mode, "timing_ms": dict(speeds),
                                          "rows": [asdict(r) for r in rows]}, indent=1))
     ok = (within["detection_rate"] is not None and within["detection_rate"] >= GOALS["detection_rate"]
           and (within["distance_cm"] or math.inf) <= 100.0)  # the issue's hard bound: within 1 m

@@ -1,4 +1,4 @@
-"""Images of a marker at a known pose, for geometry tests and speed checks.
+"""Test helper: images of a marker at a known pose, for geometry tests and speed checks.
 
 Not a simulator: a flat marker (with a white quiet zone) warped into a plain
 image by an exact pinhole projection, supersampled so edges are anti-aliased
@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from shared.camera import Camera, level_from_camera
+from shared.contract import LEADER_MARKER
 
 # The Duckietown simulator's camera: 640x480, 75 degree vertical field of view,
 # 0.108 m above the floor, pitched 19.15 degrees down.
@@ -45,16 +46,17 @@ def marker_pose_camera(distance_m: float, bearing_rad: float, yaw_rad: float, dr
 
 
 def marker_texture(marker_id: int, cells_px: int = 40, quiet_cells: int = 1) -> np.ndarray:
-    """A DICT_4X4_50 marker (6 cells with its black border) inside a white margin."""
-    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
+    """A marker of the leader's dictionary (DICT_4X4_50: 6 cells with its black
+    border) inside a white margin."""
+    dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, LEADER_MARKER.dictionary))
     marker = cv2.aruco.generateImageMarker(dictionary, marker_id, 6 * cells_px)
     pad = quiet_cells * cells_px
     return cv2.copyMakeBorder(marker, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=255)
 
 
 def render_marker(camera: Camera, distance_m: float, bearing_rad: float, yaw_rad: float, *,
-                  marker_id: int = 0, size_m: float = 0.05, drop_m: float = 0.0, background: int = 110,
-                  image: np.ndarray | None = None, supersample: int = 4) -> np.ndarray:
+                  marker_id: int = LEADER_MARKER.id, size_m: float = LEADER_MARKER.size_m, drop_m: float = 0.0,
+                  background: int = 110, image: np.ndarray | None = None, supersample: int = 4) -> np.ndarray:
     """A bgr image with the marker drawn at that pose (onto ``image`` if given)."""
     R, t = marker_pose_camera(distance_m, bearing_rad, yaw_rad, drop_m, camera.pitch_rad)
     texture = marker_texture(marker_id)
