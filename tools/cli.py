@@ -14,6 +14,7 @@ COMMANDS = {
     "view": ("tools.view", "watch a running pipeline: annotated video and contact sheet"),
     "compose": ("tools.compose", "generate or check compose.yaml from the process table"),
     "keys": ("tools.keys_doc", "print the key registry as a table"),
+    "graph": ("tools.graph", "print the dataflow the process table declares, or check a running pipeline against it"),
 }
 
 

@@ -9,16 +9,14 @@ from __future__ import annotations
 import argparse
 
 from shared import keys
-from tools.process_table import REPO
+from tools import readme
 
-README = REPO / "README.md"
-BEGIN, END = "<!-- keys:begin -->", "<!-- keys:end -->"
+README = readme.README
+BLOCK = "keys"
 
 
 def readme_with_table(text: str) -> str:
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    return f"{head}{BEGIN}\n{keys.markdown_table()}\n{END}{tail}"
+    return readme.splice(text, BLOCK, keys.markdown_table())
 
 
 def main(argv=None) -> int:
@@ -27,7 +25,7 @@ def main(argv=None) -> int:
     parser.add_argument("--readme", action="store_true", help="update the table in README.md")
     args = parser.parse_args(argv)
     if args.readme:
-        README.write_text(readme_with_table(README.read_text()))
+        readme.write_block(BLOCK, keys.markdown_table())
         print(f"updated the key table in {README}")
     else:
         print(keys.markdown_table())

@@ -15,7 +15,10 @@ DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
 
 def router_config(listen: list[str], cfg: str | None = None) -> zenoh.Config:
     args = argparse.Namespace(connect=None, listen=listen, mode="router", cfg=cfg, robot=None)
-    return bus.zenoh_config(args)
+    conf = bus.zenoh_config(args)
+    # Read-only admin space: what each session declared, for `duckiefollow graph --live` and tests/test_graph.py.
+    conf.insert_json5("adminspace", '{"enabled": true, "permissions": {"read": true, "write": false}}')
+    return conf
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,11 +1,16 @@
 """`duckiefollow tap KEYEXPR`: see what flows on the bus.
 
     duckiefollow tap 'duckiefollow/follower/**'         one decoded line per message
-    duckiefollow tap 'duckiefollow/**' --hz             rate and bandwidth per key
+    duckiefollow tap 'duckiefollow/**' --hz             rate and bandwidth per key, flagged below its registered rate
     duckiefollow tap 'duckiefollow/*/lane' --json | jq  JSON lines for piping
 
 Images are summarised (size, encoding, bytes), never printed. A payload that
 does not decode is shown as MALFORMED with the reason; tap never crashes on it.
+
+--hz compares each key with the rate the registry (shared/keys.py) gives its
+topic: a per-frame topic against its robot's camera frame rate as seen on the
+bus, a timed one against its floor in Hz. A key below it is flagged SLOW once
+it has been watched for a whole window.
 """
 
 from __future__ import annotations
@@ -70,17 +75,19 @@ def _short(value) -> str:
 
 
 class RateMeter:
-    """Per-key rate and bandwidth over a sliding window, like `ros2 topic hz/bw`."""
+    """Per-key rate and bandwidth over a sliding window, like `ros2 topic hz/bw`, checked against the registry."""
 
     def __init__(self, window_s: float = 5.0):
         self.window_s = window_s
         self.samples: dict[str, deque] = defaultdict(deque)
         self.malformed: dict[str, int] = defaultdict(int)
+        self.first_seen: dict[str, float] = {}
         self.lock = threading.Lock()
 
     def add(self, key: str, size: int, ok: bool, now: float) -> None:
         with self.lock:
             self.samples[key].append((now, size))
+            self.first_seen.setdefault(key, now)
             if not ok:
                 self.malformed[key] += 1
 
@@ -99,7 +106,36 @@ class RateMeter:
                 total = sum(size for _, size in q)
                 rows.append({"key": key, "hz": round(hz, 2), "bytes_per_s": round(total / self.window_s, 1),
                              "mean_bytes": round(total / len(q), 1) if q else 0, "malformed": self.malformed[key]})
+            watched = {key: now - t >= self.window_s for key, t in self.first_seen.items()}
+        self._judge(rows, watched)
         return rows
+
+    def _judge(self, rows: list[dict], watched: dict[str, bool]) -> None:
+        """Add each row's registered floor (``floor_hz``, None when nothing can be said) and ``slow``."""
+        camera_hz = {keys.robot_of(r["key"]): r["hz"] for r in rows if keys.CAMERA_IMAGE.matches(r["key"])}
+        for row in rows:
+            topic = keys.topic_for_key(row["key"])
+            robot = keys.robot_of(row["key"])
+            # Per-robot keys follow their own camera; the sim's (truth, episode) follow the fastest camera.
+            frame_hz = camera_hz.get(robot) if robot is not None else max(camera_hz.values(), default=None)
+            floor = topic.rate.floor_hz(frame_hz) if topic is not None else None
+            # A floor is only judged over a full window holding at least two of its periods.
+            if floor is not None and (not watched[row["key"]] or floor * self.window_s < 2):
+                floor = None
+            row["floor_hz"] = None if floor is None else round(floor, 2)
+            row["slow"] = floor is not None and row["hz"] < floor * keys.RATE_TOLERANCE
+
+
+NOTHING_YET = {"key": "(nothing yet)", "hz": 0, "bytes_per_s": 0, "mean_bytes": 0, "malformed": 0, "floor_hz": None,
+               "slow": False}
+
+
+def rate_line(row: dict) -> str:
+    bad = f"  malformed={row['malformed']}" if row["malformed"] else ""
+    floor = f"  (registered >= {row['floor_hz']:.2f} Hz)" if row["floor_hz"] is not None else ""
+    slow = "  SLOW" if row["slow"] else ""
+    return (f"{row['key']:<55} {row['hz']:8.2f} Hz {row['bytes_per_s'] / 1024:10.1f} KiB/s"
+            f"  mean {row['mean_bytes']:.0f} B{bad}{floor}{slow}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -149,10 +185,8 @@ def main(argv: list[str] | None = None) -> int:
                     print(json.dumps({"t": round(time.time(), 3), "keys": rows}), flush=True)
                 else:
                     print(f"--- {time.strftime('%H:%M:%S')} ({args.window:.0f} s window)")
-                    for row in rows or [{"key": "(nothing yet)", "hz": 0, "bytes_per_s": 0, "mean_bytes": 0, "malformed": 0}]:
-                        bad = f"  malformed={row['malformed']}" if row["malformed"] else ""
-                        print(f"{row['key']:<55} {row['hz']:8.2f} Hz {row['bytes_per_s'] / 1024:10.1f} KiB/s"
-                              f"  mean {row['mean_bytes']:.0f} B{bad}", flush=True)
+                    for row in rows or [NOTHING_YET]:
+                        print(rate_line(row), flush=True)
     return 0
 
 
