@@ -33,14 +33,14 @@ def first(sub, proc, timeout=START_TIMEOUT_S):
 
 
 def drive(node, truths, images, proc, frames, v, omega, cmd=None):
-    """Answer ``frames`` lockstep frames with (v, omega); returns the truths seen."""
+    """Answer ``frames`` lockstep frames with (v, omega); returns the (truth, image) of each."""
     cmds = node.publisher(keys.PLANNER_CMD)
     seen = []
     for _ in range(frames):
         truth = first(truths, proc).msg
         image = first(images, proc).msg
         assert image.seq == truth.seq
-        seen.append(truth)
+        seen.append((truth, image))
         cmds.put(cmd(truth.seq) if cmd else schema.Command(seq=truth.seq, stamp=truth.stamp, linear_mps=v,
                                                            angular_radps=omega, source="test"))
     return seen
@@ -54,12 +54,17 @@ def test_frames_and_truth_arrive_and_commands_move_the_follower(router, spawn):
         infos = node.subscribe(keys.CAMERA_INFO)
         episodes = node.subscribe(keys.SIM_EPISODE)
         # straight ahead for 2 s of sim time: the robot's lag settles within ~1 s
-        seen = drive(node, truths, images, proc, 60, 0.3, 0.0)
+        frames = drive(node, truths, images, proc, 60, 0.3, 0.0)
+        seen = [truth for truth, _ in frames]
         info = first(infos, proc).msg
         assert (info.width, info.height) == (640, 480)
         assert 0.05 < info.camera_height_m < 0.2 and 0.2 < info.camera_pitch_rad < 0.5
         assert info.K[0] == pytest.approx(240 / math.tan(math.radians(37.5)), rel=1e-3)
-        image = images.recv(timeout=0) or None
+        # each frame's image is what CameraInfo describes: bgr8 at its size, and not blank
+        image = frames[-1][1]
+        assert (image.width, image.height, image.encoding) == (info.width, info.height, "bgr8")
+        pixels = np.frombuffer(image.data, np.uint8)
+        assert pixels.size == info.width * info.height * 3 and pixels.std() > 10
         a, b = seen[0].follower, seen[-1].follower
         moved = math.hypot(b.x - a.x, b.y - a.y)
         heading = math.atan2(b.y - a.y, b.x - a.x)
@@ -68,7 +73,7 @@ def test_frames_and_truth_arrive_and_commands_move_the_follower(router, spawn):
         assert abs(math.remainder(heading - a.theta, math.tau)) < 0.1
         assert seen[-1].follower_speed_mps == pytest.approx(0.3, abs=0.03)
         # now turn on the spot, left: theta grows at ~omega
-        turned = drive(node, truths, images, proc, 45, 0.0, 2.0)
+        turned = [truth for truth, _ in drive(node, truths, images, proc, 45, 0.0, 2.0)]
         dtheta = math.remainder(turned[-1].follower.theta - turned[15].follower.theta, math.tau)
         assert dtheta == pytest.approx(2.0 * 29 / 30, rel=0.1)
         assert all(t.leader_distance_m > 0 for t in seen)
@@ -149,7 +154,7 @@ def poses(spawn, router, name):
         def cmd(seq):  # a deterministic wiggle
             return schema.Command(seq=seq, linear_mps=0.25, angular_radps=1.5 * math.sin(seq / 6.0))
 
-        seen = drive(node, truths, images, proc, 39, 0, 0, cmd=cmd)
+        seen = [truth for truth, _ in drive(node, truths, images, proc, 39, 0, 0, cmd=cmd)]
         out = [(t.follower.x, t.follower.y, t.follower.theta, t.leader.x, t.leader.y) for t in seen]
     assert proc.wait(20) == 0
     return np.array(out)

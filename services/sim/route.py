@@ -375,6 +375,6 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
             if nxt.in_intersection:  # went through one more: the room to stop starts after it
                 tail_m, tail = 0.0, max(tail, 1)
     else:
-        raise RouteError(f"no route with {total_turns} turns within {max_segments} tiles: "
-                         f"does this map have reachable intersections? ({len(graph.intersections())} intersection tiles)")
+        raise RouteError(f"no route with {total_turns} turns within {max_segments} tiles: does this map have "
+                         f"reachable intersections? ({len(graph.intersections())} intersection tiles)")
     return Path(segments, turns)
