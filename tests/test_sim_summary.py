@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
-from services.sim.summary import EpisodeSummary
+from services.sim.montage import caption
+from services.sim.summary import CollisionOnset, EpisodeSummary, IntersectionLeft, OffRoadOnset
 from shared import schema
+from shared.contract import FOLLOW_GAP
 
 
 def truth(seq, gap, events=(), collision=False):
@@ -20,8 +22,10 @@ def leave(robot, turn):
 def test_turns_agreement_collisions_and_gap_band():
     s = EpisodeSummary(gap_target_m=0.45, gap_band_m=0.10, warmup_s=0.0)
     s.add(truth(0, 0.45, [leave("leader", "LEFT")]))
-    lines = s.add(truth(1, 0.50, [leave("follower", "LEFT")]))
-    assert lines and "agreed" in lines[0] and "intersection 1" in lines[0]
+    events = s.add(truth(1, 0.50, [leave("follower", "LEFT")]))
+    assert events == [IntersectionLeft(index=1, follower_turn="LEFT", leader_turn="LEFT", agreed=True, gap_m=0.50,
+                                       stamp=1 / 30.0)]
+    assert events[0].text() == "intersection 1 done: follower LEFT, leader LEFT (agreed), gap 0.50 m"
     s.add(truth(2, 0.80, [leave("leader", "RIGHT")], collision=True))
     s.add(truth(3, 0.40, [leave("follower", "STRAIGHT")], collision=True))  # one collision, two frames
     assert (s.intersections, s.turns_agreed, s.collisions, s.collision_frames) == (2, 1, 1, 2)
@@ -39,9 +43,12 @@ def test_each_collision_onset_names_what_was_hit_and_where():
     frames[1].collision_with = frames[2].collision_with = "barrier at (1.60, -3.07)"
     frames[1].tile = frames[2].tile = [2, 5]
     frames[4].collision_with, frames[4].tile = "leader", [3, 5]
-    lines = [line for f in frames for line in s.add(f)]
-    assert lines == ["COLLISION 1: follower touches barrier at (1.60, -3.07) on tile (2, 5) at t 0.0 s",
-                     "COLLISION 2: follower touches leader on tile (3, 5) at t 0.1 s"]
+    events = [event for f in frames for event in s.add(f)]
+    assert [type(e) for e in events] == [CollisionOnset, CollisionOnset]
+    assert (events[1].index, events[1].what, events[1].tile) == (2, "leader", (3, 5))
+    assert [e.text() for e in events] == [
+        "COLLISION 1: follower touches barrier at (1.60, -3.07) on tile (2, 5) at t 0.0 s",
+        "COLLISION 2: follower touches leader on tile (3, 5) at t 0.1 s"]
     assert s.as_dict()["collided_with"] == ["t 0.0 s, tile (2, 5): barrier at (1.60, -3.07)",
                                             "t 0.1 s, tile (3, 5): leader"]
 
@@ -51,6 +58,33 @@ def test_each_off_road_onset_is_a_progress_line_with_its_tile():
     frames = [truth(0, 0.45), truth(30, 0.45), truth(31, 0.45), truth(60, 0.45)]
     frames[1].off_road = frames[2].off_road = True
     frames[1].tile = frames[2].tile = [4, 1]
-    lines = [line for f in frames for line in s.add(f)]
-    assert lines == ["OFF ROAD 1: follower left the road on tile (4, 1) at t 1.0 s"]
+    events = [event for f in frames for event in s.add(f)]
+    assert events == [OffRoadOnset(index=1, tile=(4, 1), stamp=1.0)]
+    assert events[0].text() == "OFF ROAD 1: follower left the road on tile (4, 1) at t 1.0 s"
     assert s.off_road == 1
+
+
+def test_a_turn_the_follower_did_not_know_disagrees_and_prints_as_a_question_mark():
+    s = EpisodeSummary(warmup_s=0.0)
+    s.add(truth(0, 0.45, [leave("leader", "RIGHT")]))
+    (event,) = s.add(truth(1, 0.45, [leave("follower", "")]))
+    assert (event.follower_turn, event.agreed) == ("?", False)
+    assert event.text() == "intersection 1 done: follower ?, leader RIGHT (DISAGREED), gap 0.45 m"
+    assert caption(event, truth(1, 0.45)) == "#1 ?  t 0 s  gap 0.45 m"
+
+
+def test_montage_captions_come_from_the_events():
+    at = truth(95, 0.512)
+    assert caption(None, at) == "start  t 3 s  gap 0.51 m"
+    assert caption(IntersectionLeft(3, "LEFT", "LEFT", True, 0.512, at.stamp), at) == "#3 LEFT  t 3 s  gap 0.51 m"
+    assert caption(CollisionOnset(2, "leader", (3, 5), at.stamp), at) == "COLLISION 2  t 3 s  gap 0.51 m"
+    assert caption(OffRoadOnset(1, None, at.stamp), at) == "OFF ROAD 1  t 3 s  gap 0.51 m"
+
+
+def test_the_summary_scores_against_the_contracts_gap():
+    s = EpisodeSummary(warmup_s=0.0)
+    assert (s.gap_target_m, s.gap_band_m) == (FOLLOW_GAP.target_m, FOLLOW_GAP.band_m)
+    for seq, gap in enumerate((0.45, 0.40, 0.54, 0.30, 0.60)):
+        s.add(truth(seq, gap))
+    assert s.gap_in_band_frames == 3
+    assert "gap in band (0.45 +/- 0.10 m) 60%" in s.text()

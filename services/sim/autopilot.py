@@ -9,16 +9,17 @@ slightly off-centre and off-heading when ``noise`` > 0.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from services.sim.route import Path
 from shared.geometry import wrap_angle
 
 
-@dataclass(frozen=True)
-class AutopilotConfig:
+class AutopilotConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """How the autopilot drives; the sim's ``autopilot`` parameters convert into it (an unknown key is an error)."""
+
     lookahead_m: float = 0.25
     max_speed_mps: float = 0.35
     gap_m: float = 0.5  # along the lane, follower camera to leader rear

@@ -1,8 +1,9 @@
 # Sim service defaults (services/sim). Override with --params FILE, --set key=value,
-# or the flags of `python -m services.sim --help`.
+# or the flags of `python -m services.sim --help` (later ones win; services/sim/params.py).
+# The episode summary scores the gap against the planner's, shared/contract.py FOLLOW_GAP.
 map: ETH_small_intersect     # a duckietown_world map name, or a path to a map YAML
 seed: 0
-route: "random:6"            # turns at intersections: e.g. LSRL, random:N, or "" (no turns); the demo's 6 leaves >= 4 after a bad start
+route: "random:6"            # turns at intersections: LSRL, random:N, or "" (none); 6 leaves >= 4 after a bad start
 gap_m: 0.5                   # initial gap, follower camera to leader rear, along the lane
 start: auto                  # auto | "i,j" (a lane tile) | "x,y,theta" (planar pose, m and rad)
 free_length_m: 20.0          # route length when it has no turns
@@ -13,9 +14,6 @@ stale_command_s: 0.25        # realtime: a Command older than this stops the rob
 max_frames: 0                # 0: run until stopped
 exit_on_done: true           # exit once the leader has driven its whole route and the follower caught up (the demo)
 done_grace_s: 20.0           # ... or this long (sim time) after the leader finished, whichever first
-summary:                     # the episode scorecard printed on exit (services/sim/summary.py)
-  gap_target_m: 0.45         # the planner's target gap, camera to the leader's rear marker
-  gap_band_m: 0.10
 domain_rand: false           # gym-duckietown's domain randomization (lighting, colours, camera)
 camera:
   width: 640
@@ -33,9 +31,9 @@ leader:
   speed_change_every_s: 0.0  # mean time between random speed changes (0: never)
   speed_jitter: 0.4
   color: blue
+# The marker's id and size are the contract's (shared/contract.py LEADER_MARKER), which the tracker
+# looks for; --marker-id and --marker-size override them for a run.
 marker:
-  id: 0                      # DICT_4X4_50 id
-  size_m: 0.05               # black square side
   centre_height_m: 0.07      # above the floor, on the leader's rear face
 autopilot:
   enabled: false             # the follower drives itself from ground truth and ignores Commands

@@ -8,13 +8,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import msgspec
 import numpy as np
 
 from services.sim.route import Path, Place
 
 
-@dataclass(frozen=True)
-class LeaderConfig:
+class LeaderConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """The leader's driving and looks; the sim's ``leader`` parameters convert into it (an unknown key is an error)."""
+
     speed_mps: float = 0.2
     accel_mps2: float = 0.5  # both ways: a leader that stops does so in ~0.4 s
     stop_line_pause_s: float = 0.0  # wait at each stop line before entering the intersection
@@ -24,6 +26,7 @@ class LeaderConfig:
     speed_jitter: float = 0.4  # a change picks speed_mps * U(1 - jitter, 1 + jitter)
     rear_m: float = 0.1005  # body centre to rear face
     front_m: float = 0.1005  # body centre to nose
+    color: str = "blue"  # the duckiebot mesh's colour (gym-duckietown's textures: blue, red, ...)
 
     def __post_init__(self):
         if not 0.0 < self.speed_mps <= 0.6:

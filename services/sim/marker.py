@@ -14,19 +14,23 @@ from __future__ import annotations
 
 import ctypes
 import math
-from dataclasses import dataclass
 from functools import cached_property
 
+import msgspec
 import numpy as np
 
-DICTIONARY = "DICT_4X4_50"
+from shared.contract import LEADER_MARKER
+
 CELLS = 6  # 4x4 data cells plus the one-cell black frame on each side
 
 
-@dataclass(frozen=True)
-class MarkerSpec:
-    marker_id: int = 0
-    size_m: float = 0.05
+class MarkerSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True, dict=True):
+    """The marker as the sim draws it. Its id and size are the contract's (the tracker looks for the same),
+    overridable for experiments; the sim's ``marker`` parameters convert into it (an unknown key is an error).
+    ``dict=True`` gives the struct the instance dict that the cached ``image`` needs."""
+
+    marker_id: int = LEADER_MARKER.id
+    size_m: float = LEADER_MARKER.size_m
     centre_height_m: float = 0.07  # above the floor
     rear_x_m: float = -0.1015  # just behind the mesh's rear face (-0.1005)
     border_cells: float = 1.0
@@ -34,7 +38,7 @@ class MarkerSpec:
 
     def __post_init__(self):
         if not 0 <= self.marker_id < 50:
-            raise ValueError(f"marker id {self.marker_id} is not in DICT_4X4_50 (0..49)")
+            raise ValueError(f"marker id {self.marker_id} is not in {LEADER_MARKER.dictionary} (0..49)")
         if not 0.01 <= self.size_m <= 0.12:
             raise ValueError(f"marker size {self.size_m} m does not fit on a duckiebot's rear (0.01..0.12 m)")
 
@@ -68,7 +72,7 @@ class MarkerSpec:
         import cv2
 
         aruco = cv2.aruco
-        dictionary = aruco.getPredefinedDictionary(getattr(aruco, DICTIONARY))
+        dictionary = aruco.getPredefinedDictionary(getattr(aruco, LEADER_MARKER.dictionary))
         side = CELLS * self.px_per_cell
         marker = aruco.generateImageMarker(dictionary, self.marker_id, side)
         pad = int(round(self.border_cells * self.px_per_cell))

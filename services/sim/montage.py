@@ -1,16 +1,20 @@
 """A picture of the run for a person: top-down view over the follower's camera, one column per moment.
 
-The sim takes a column at the start and each time the follower leaves an intersection, and writes
-them side by side as one PNG on exit (``--montage FILE``). Top-down: the leader's route (blue), the
-follower (green dot) and the leader (red dot), from services.sim.figures.
+The sim takes a column at the start and at each event of the summary (the follower leaving an
+intersection, a collision or off-road onset), captioned from the event's data, and writes them side
+by side as one PNG on exit (``--montage FILE``). Top-down: the leader's route (blue), the follower
+(green dot) and the leader (red dot), from services.sim.figures.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import cv2
 import numpy as np
+
+from services.sim.summary import CollisionOnset, IntersectionLeft, SummaryEvent
 
 COL_W, COL_H = 320, 240  # each view in a column
 MAX_COLUMNS = 8
@@ -42,6 +46,19 @@ class Montage:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         cv2.imwrite(str(self.path), np.hstack(self.columns))
         return self.path
+
+
+def caption(event: Optional[SummaryEvent], truth) -> str:
+    """A column's label: the moment (the start when there is no event), sim time and gap."""
+    if event is None:
+        moment = "start"
+    elif isinstance(event, IntersectionLeft):
+        moment = f"#{event.index} {event.follower_turn}"
+    elif isinstance(event, CollisionOnset):
+        moment = f"COLLISION {event.index}"
+    else:
+        moment = f"OFF ROAD {event.index}"
+    return f"{moment}  t {truth.stamp:.0f} s  gap {truth.leader_distance_m:.2f} m"
 
 
 def _px(world, x: float, y: float) -> tuple[int, int]:

@@ -3,21 +3,74 @@
 Fed every GroundTruth the sim publishes; knows nothing of the planner. It
 counts the intersections each robot has left with the turn taken, compares
 the follower's k-th turn with the leader's k-th, counts collision and
-off-road onsets, and the share of frames with the gap in the band. The sim
-prints a line per intersection the follower leaves and the whole summary on
-exit (and can write it as JSON for benchmarks). Pure Python: it runs in both
-environments.
+off-road onsets, and the share of frames with the gap in the band
+(shared.contract.FOLLOW_GAP, the gap the planner keeps). Each frame's
+notable moments come back as events (data, with the progress line the sim
+prints as ``text()``), and the whole summary on exit (also as JSON for
+benchmarks). Pure Python: it runs in both environments.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from typing import Optional, Union
+
+from shared.contract import FOLLOW_GAP, GapSpec
+
+
+def _tile_text(tile: Optional[tuple[int, ...]]) -> str:
+    return "?" if tile is None else str(tile)
+
+
+@dataclass(frozen=True)
+class IntersectionLeft:
+    """The follower left its ``index``-th intersection (1-based)."""
+
+    index: int
+    follower_turn: str  # "?" when the sim did not know the turn
+    leader_turn: str  # the leader's turn at its index-th intersection; "?" if it has not left it
+    agreed: bool
+    gap_m: float
+    stamp: float
+
+    def text(self) -> str:
+        return (f"intersection {self.index} done: follower {self.follower_turn}, leader {self.leader_turn} "
+                f"({'agreed' if self.agreed else 'DISAGREED'}), gap {self.gap_m:.2f} m")
+
+
+@dataclass(frozen=True)
+class CollisionOnset:
+    """The follower started touching something: the ``index``-th collision."""
+
+    index: int
+    what: str  # "leader", "barrier at (1.60, -3.07)", or "?"
+    tile: Optional[tuple[int, ...]]
+    stamp: float
+
+    def text(self) -> str:
+        return (f"COLLISION {self.index}: follower touches {self.what} on tile {_tile_text(self.tile)} "
+                f"at t {self.stamp:.1f} s")
+
+
+@dataclass(frozen=True)
+class OffRoadOnset:
+    """The follower left the road: the ``index``-th time."""
+
+    index: int
+    tile: Optional[tuple[int, ...]]
+    stamp: float
+
+    def text(self) -> str:
+        return f"OFF ROAD {self.index}: follower left the road on tile {_tile_text(self.tile)} at t {self.stamp:.1f} s"
+
+
+SummaryEvent = Union[IntersectionLeft, CollisionOnset, OffRoadOnset]
 
 
 @dataclass
 class EpisodeSummary:
-    gap_target_m: float = 0.45
-    gap_band_m: float = 0.10
+    gap_target_m: float = FOLLOW_GAP.target_m
+    gap_band_m: float = FOLLOW_GAP.band_m
     warmup_s: float = 1.0  # the start (the robots placed, not yet moving) is not scored
     map_name: str = ""
     seed: int = 0
@@ -36,9 +89,13 @@ class EpisodeSummary:
     _collided: bool = False
     _off: bool = False
 
-    def add(self, truth) -> list[str]:
-        """Fold in one frame; returns the progress lines it gives (intersections the follower left)."""
-        lines = []
+    @property
+    def gap(self) -> GapSpec:
+        return GapSpec(self.gap_target_m, self.gap_band_m)
+
+    def add(self, truth) -> list[SummaryEvent]:
+        """Fold in one frame; returns its events (intersections the follower left, collision and off-road onsets)."""
+        events: list[SummaryEvent] = []
         self.frames += 1
         self.sim_time_s = float(truth.stamp)
         for ev in truth.events:
@@ -50,24 +107,25 @@ class EpisodeSummary:
                 self.follower_turns.append(ev.turn or "?")
                 k = len(self.follower_turns)
                 lead = self.leader_turns[k - 1] if k <= len(self.leader_turns) else "?"
-                lines.append(f"intersection {k} done: follower {ev.turn or '?'}, leader {lead} "
-                             f"({'agreed' if ev.turn == lead else 'DISAGREED'}), gap {truth.leader_distance_m:.2f} m")
-        tile = tuple(truth.tile) if truth.tile else "?"
+                events.append(IntersectionLeft(index=k, follower_turn=ev.turn or "?", leader_turn=lead,
+                                               agreed=ev.turn == lead, gap_m=truth.leader_distance_m,
+                                               stamp=truth.stamp))
+        tile = tuple(truth.tile) if truth.tile else None
         if truth.collision and not self._collided:
             self.collisions += 1
             what = getattr(truth, "collision_with", "") or "?"
-            self.collided_with.append(f"t {truth.stamp:.1f} s, tile {tile}: {what}")
-            lines.append(f"COLLISION {self.collisions}: follower touches {what} on tile {tile} at t {truth.stamp:.1f} s")
+            self.collided_with.append(f"t {truth.stamp:.1f} s, tile {_tile_text(tile)}: {what}")
+            events.append(CollisionOnset(index=self.collisions, what=what, tile=tile, stamp=truth.stamp))
         self.collision_frames += int(bool(truth.collision))
         if truth.off_road and not self._off:
             self.off_road += 1
-            lines.append(f"OFF ROAD {self.off_road}: follower left the road on tile {tile} at t {truth.stamp:.1f} s")
+            events.append(OffRoadOnset(index=self.off_road, tile=tile, stamp=truth.stamp))
         self._collided, self._off = bool(truth.collision), bool(truth.off_road)
         if truth.stamp >= self.warmup_s:
             self.gap_frames += 1
-            self.gap_in_band_frames += int(abs(truth.leader_distance_m - self.gap_target_m) <= self.gap_band_m)
+            self.gap_in_band_frames += int(self.gap.in_band(truth.leader_distance_m))
         self.route_done = self.route_done or bool(truth.route_done)
-        return lines
+        return events
 
     @property
     def intersections(self) -> int:

@@ -50,7 +50,6 @@ class WorldConfig:
     height: int = 480
     frame_rate: float = 30.0
     domain_rand: bool = False
-    leader_color: str = "blue"
     leader: LeaderConfig = field(default_factory=LeaderConfig)
     marker: MarkerSpec = field(default_factory=MarkerSpec)
     autopilot: Optional[AutopilotConfig] = None  # None: the follower obeys Commands
@@ -69,7 +68,7 @@ class World:
                                          frame_rate=config.frame_rate, seed=episode.seed,
                                          domain_rand=config.domain_rand)
         self._loaded_map = simmod.resolve_map(episode.map_name)
-        self.leader_bot = simmod.LeaderBot(self.sim, config.marker, config.leader_color)
+        self.leader_bot = simmod.LeaderBot(self.sim, config.marker, config.leader.color)
         self.reset(episode)
 
     # --- episode ------------------------------------------------------------------
