@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from services.sim.montage import caption
-from services.sim.summary import CollisionOnset, EpisodeSummary, IntersectionLeft, OffRoadOnset
+from services.sim.summary import EpisodeSummary, IntersectionLeft, Onset
 from shared import schema
 from shared.contract import FOLLOW_GAP
 
@@ -44,8 +44,8 @@ def test_each_collision_onset_names_what_was_hit_and_where():
     frames[1].tile = frames[2].tile = [2, 5]
     frames[4].collision_with, frames[4].tile = "leader", [3, 5]
     events = [event for f in frames for event in s.add(f)]
-    assert [type(e) for e in events] == [CollisionOnset, CollisionOnset]
-    assert (events[1].index, events[1].what, events[1].tile) == (2, "leader", (3, 5))
+    assert [(e.kind, e.index, e.what, e.tile) for e in events] == [
+        ("collision", 1, "barrier at (1.60, -3.07)", (2, 5)), ("collision", 2, "leader", (3, 5))]
     assert [e.text() for e in events] == [
         "COLLISION 1: follower touches barrier at (1.60, -3.07) on tile (2, 5) at t 0.0 s",
         "COLLISION 2: follower touches leader on tile (3, 5) at t 0.1 s"]
@@ -59,7 +59,7 @@ def test_each_off_road_onset_is_a_progress_line_with_its_tile():
     frames[1].off_road = frames[2].off_road = True
     frames[1].tile = frames[2].tile = [4, 1]
     events = [event for f in frames for event in s.add(f)]
-    assert events == [OffRoadOnset(index=1, tile=(4, 1), stamp=1.0)]
+    assert events == [Onset("off_road", index=1, tile=(4, 1), stamp=1.0)]
     assert events[0].text() == "OFF ROAD 1: follower left the road on tile (4, 1) at t 1.0 s"
     assert s.off_road == 1
 
@@ -76,9 +76,10 @@ def test_a_turn_the_follower_did_not_know_disagrees_and_prints_as_a_question_mar
 def test_montage_captions_come_from_the_events():
     at = truth(95, 0.512)
     assert caption(None, at) == "start  t 3 s  gap 0.51 m"
-    assert caption(IntersectionLeft(3, "LEFT", "LEFT", True, 0.512, at.stamp), at) == "#3 LEFT  t 3 s  gap 0.51 m"
-    assert caption(CollisionOnset(2, "leader", (3, 5), at.stamp), at) == "COLLISION 2  t 3 s  gap 0.51 m"
-    assert caption(OffRoadOnset(1, None, at.stamp), at) == "OFF ROAD 1  t 3 s  gap 0.51 m"
+    left = IntersectionLeft(index=3, follower_turn="LEFT", leader_turn="LEFT", agreed=True, gap_m=0.512, stamp=at.stamp)
+    assert caption(left, at) == "#3 LEFT  t 3 s  gap 0.51 m"
+    assert caption(Onset("collision", 2, (3, 5), at.stamp, what="leader"), at) == "COLLISION 2  t 3 s  gap 0.51 m"
+    assert caption(Onset("off_road", 1, None, at.stamp), at) == "OFF ROAD 1  t 3 s  gap 0.51 m"
 
 
 def test_the_summary_scores_against_the_contracts_gap():

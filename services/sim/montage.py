@@ -14,10 +14,11 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from services.sim.summary import CollisionOnset, IntersectionLeft, SummaryEvent
+from services.sim.summary import IntersectionLeft, SummaryEvent
 
 COL_W, COL_H = 320, 240  # each view in a column
 MAX_COLUMNS = 8
+ONSET_WORDS = {"collision": "COLLISION", "off_road": "OFF ROAD"}  # as the summary's lines say them
 
 
 class Montage:
@@ -54,10 +55,8 @@ def caption(event: Optional[SummaryEvent], truth) -> str:
         moment = "start"
     elif isinstance(event, IntersectionLeft):
         moment = f"#{event.index} {event.follower_turn}"
-    elif isinstance(event, CollisionOnset):
-        moment = f"COLLISION {event.index}"
     else:
-        moment = f"OFF ROAD {event.index}"
+        moment = f"{ONSET_WORDS[event.kind]} {event.index}"
     return f"{moment}  t {truth.stamp:.0f} s  gap {truth.leader_distance_m:.2f} m"
 
 

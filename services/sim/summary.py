@@ -13,7 +13,7 @@ benchmarks). Pure Python: it runs in both environments.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
-from typing import Optional, Union
+from typing import Literal, Optional, Union
 
 from shared.contract import FOLLOW_GAP, GapSpec
 
@@ -39,32 +39,23 @@ class IntersectionLeft:
 
 
 @dataclass(frozen=True)
-class CollisionOnset:
-    """The follower started touching something: the ``index``-th collision."""
+class Onset:
+    """The follower started touching something (the ``index``-th collision) or left the road (the ``index``-th time)."""
 
-    index: int
-    what: str  # "leader", "barrier at (1.60, -3.07)", or "?"
-    tile: Optional[tuple[int, ...]]
-    stamp: float
-
-    def text(self) -> str:
-        return (f"COLLISION {self.index}: follower touches {self.what} on tile {_tile_text(self.tile)} "
-                f"at t {self.stamp:.1f} s")
-
-
-@dataclass(frozen=True)
-class OffRoadOnset:
-    """The follower left the road: the ``index``-th time."""
-
+    kind: Literal["collision", "off_road"]  # as the sim's EpisodeEvent kinds
     index: int
     tile: Optional[tuple[int, ...]]
     stamp: float
+    what: str = ""  # a collision's: "leader", "barrier at (1.60, -3.07)", or "?"
 
     def text(self) -> str:
-        return f"OFF ROAD {self.index}: follower left the road on tile {_tile_text(self.tile)} at t {self.stamp:.1f} s"
+        where = f"on tile {_tile_text(self.tile)} at t {self.stamp:.1f} s"
+        if self.kind == "collision":
+            return f"COLLISION {self.index}: follower touches {self.what} {where}"
+        return f"OFF ROAD {self.index}: follower left the road {where}"
 
 
-SummaryEvent = Union[IntersectionLeft, CollisionOnset, OffRoadOnset]
+SummaryEvent = Union[IntersectionLeft, Onset]
 
 
 @dataclass
@@ -115,11 +106,11 @@ class EpisodeSummary:
             self.collisions += 1
             what = getattr(truth, "collision_with", "") or "?"
             self.collided_with.append(f"t {truth.stamp:.1f} s, tile {_tile_text(tile)}: {what}")
-            events.append(CollisionOnset(index=self.collisions, what=what, tile=tile, stamp=truth.stamp))
+            events.append(Onset("collision", self.collisions, tile, truth.stamp, what=what))
         self.collision_frames += int(bool(truth.collision))
         if truth.off_road and not self._off:
             self.off_road += 1
-            events.append(OffRoadOnset(index=self.off_road, tile=tile, stamp=truth.stamp))
+            events.append(Onset("off_road", self.off_road, tile, truth.stamp))
         self._collided, self._off = bool(truth.collision), bool(truth.off_road)
         if truth.stamp >= self.warmup_s:
             self.gap_frames += 1
