@@ -87,9 +87,11 @@ def zenoh_config(args: Optional[argparse.Namespace] = None) -> zenoh.Config:
     return conf
 
 
-def client_args(endpoint: str, robot: Optional[str] = None) -> argparse.Namespace:
-    """Bus arguments for a client of the router at ``endpoint`` (a launcher's or a test's own node)."""
-    return argparse.Namespace(connect=[endpoint], listen=None, mode="client", cfg=None, robot=robot)
+def client_args(endpoint: Optional[str], robot: Optional[str] = None) -> argparse.Namespace:
+    """Bus arguments for a client of the router at ``endpoint`` (a launcher's or a test's own node);
+    None: the router the environment names, else the default."""
+    return argparse.Namespace(connect=[endpoint] if endpoint else None, listen=None, mode="client", cfg=None,
+                              robot=robot)
 
 
 def setup_logging(name: str, verbose: bool = False) -> logging.Logger:

@@ -14,7 +14,6 @@ import pytest
 
 from shared import keys, schema
 from shared.bus import Node
-from tests.procs import MAIN_PYTHON, SIM_PYTHON
 
 pytestmark = pytest.mark.sim
 
@@ -66,15 +65,16 @@ class Watch:
                              f"planner:\n{self.procs['planner'].output()[-2500:]}")
 
 
-def test_follows_through_an_intersection_and_survives_tracker_swaps(router, spawn):
-    env = router.env
+def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
+    # The process table's commands, as `duckiefollow up` runs them, on the test's router (stopped with it).
+    pipe = router.pipeline
     procs = {
-        "sim": spawn([SIM_PYTHON, "-m", "services.sim", "--map", "ETH_small_intersect", "--seed", "0", "--route", ROUTE,
-                      "--clock", "lockstep", "--no-exit-on-done"], "sim", env),
-        "lane": spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", env),
-        "aruco": spawn([MAIN_PYTHON, "-m", "services.tracker", "aruco", "--name", "aruco"], "aruco", env),
-        "aruco_b": spawn([MAIN_PYTHON, "-m", "services.tracker", "aruco", "--name", "aruco_b"], "aruco_b", env),
-        "planner": spawn([MAIN_PYTHON, "-m", "services.planner", "--policy", "prefer=aruco,aruco_b"], "planner", env),
+        "sim": pipe.start("sim", ["--map", "ETH_small_intersect", "--seed", "0", "--route", ROUTE,
+                                  "--clock", "lockstep", "--no-exit-on-done"]),
+        "lane": pipe.start("lane"),
+        "aruco": pipe.start("aruco", ["--name", "aruco"]),
+        "aruco_b": pipe.start("aruco", ["--name", "aruco_b"], name="aruco_b", node="tracker/aruco_b"),
+        "planner": pipe.start("planner", ["--policy", "prefer=aruco,aruco_b"]),
     }
     with Node("test-e2e", router.args(), handle_signals=False) as node:
         w = Watch(node, procs)
@@ -105,7 +105,7 @@ def test_follows_through_an_intersection_and_survives_tracker_swaps(router, spaw
         w.until("the follower stands still", lambda: w.truth.follower_speed_mps < 0.01, 10.0)
 
         # 4. Start one again: the planner takes it and follows again.
-        procs["aruco"] = spawn([MAIN_PYTHON, "-m", "services.tracker", "aruco", "--name", "aruco"], "aruco2", env)
+        procs["aruco"] = pipe.start("aruco", ["--name", "aruco"], name="aruco2")
         w.until("the planner moves again", lambda: w.state.state in ("FOLLOWING", "MOVING_IN_LANE",
                                                                       "APPROACHING_INTERSECTION")
                 and w.state.tracker == "aruco", 40.0)

@@ -110,7 +110,7 @@ class Pipeline:
             self.env["DUCKIEFOLLOW_CONNECT"] = self.endpoint
         host, port = ports.endpoint_host_port(self.endpoint)
         if ports.port_open(port, host):
-            raise RouterBusy(f"something already listens on {self.endpoint}; stop it or pass --no-router to use it")
+            raise RouterBusy(f"something already listens on {self.endpoint}")
         child = self.spawn("router", [sys.executable, "-m", "tools.router", "--listen", self.endpoint], quiet=True)
         deadline = time.monotonic() + timeout
         while not ports.port_open(port, host):

@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             pipe.start_router()
         except RouterBusy as err:
-            log(f"error: {err}")
+            log(f"error: {err}; stop it or pass --no-router to use it")
             return 2
         except PipelineError as err:
             log(f"error: {err}")
