@@ -92,6 +92,13 @@ def test_children_die_with_a_killed_launcher(spawn):
     assert not [pid for pid in children if _running(pid)]
 
 
+def test_a_router_port_in_use_is_a_clear_error(spawn, router):
+    up = spawn([sys.executable, "-m", "tools.cli", "up", "--services", "planner", "--router", router.endpoint], "up")
+    assert up.wait(20) == 2
+    assert f"something already listens on {router.endpoint}; stop it or pass --no-router" in up.output()
+    assert "starting planner" not in up.output()
+
+
 def test_unknown_service_is_a_clear_error(spawn, tmp_path):
     up = spawn([sys.executable, "-m", "tools.cli", "up", "--services", "lane,warp_drive"], "up_bad")
     assert up.wait(20) == 2

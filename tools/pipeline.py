@@ -124,14 +124,16 @@ class Pipeline:
         return child
 
     def start(self, proc: Process | str, extra: Sequence[str] = (), *, name: Optional[str] = None,
-              node: Optional[str] = None, log_path: Optional[Path] = None) -> Child:
+              node: Optional[str] = None, env: Optional[Mapping[str, str]] = None,
+              log_path: Optional[Path] = None) -> Child:
         """Start a process-table entry (or its name) with ``extra`` arguments after its own. ``name`` and
-        ``node`` override its name here and its node name on the bus (when ``extra`` renames it)."""
+        ``node`` override its name here and its node name on the bus (when ``extra`` renames it); ``env``
+        adds to its environment."""
         if isinstance(proc, str):
             proc = process_table.by_name(proc)
         argv = process_table.command(proc, tuple(extra))
         return self.spawn(name or proc.name, argv, alive_key=keys.alive_key(node or proc.node_name, self.robot),
-                          log_path=log_path)
+                          env=env, log_path=log_path)
 
     def start_services(self, names: Optional[str | Iterable[str]] = None,
                        extra: Optional[Mapping[str, Sequence[str]]] = None) -> list[Child]:
