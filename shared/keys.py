@@ -47,7 +47,7 @@ class Rate:
         return max(floors) if floors else None
 
 
-EVERY_FRAME = 1.0
+EVERY_FRAME = Rate("every frame", per_frame=1.0)
 CAMERA_INFO_EVERY_FRAMES = 30  # the sim's camera.info_every_frames: 1 Hz at its 30 frames per sim second
 
 
@@ -72,7 +72,7 @@ class Topic:
 
 
 CAMERA_IMAGE = Topic(
-    "camera.image", ROOT + "/{robot}/camera/image", schema.Image, Rate("every frame", per_frame=EVERY_FRAME),
+    "camera.image", ROOT + "/{robot}/camera/image", schema.Image, EVERY_FRAME,
     latest_only=True,
     doc="What the robot's camera sees.",
 )
@@ -82,16 +82,16 @@ CAMERA_INFO = Topic(
     doc="Intrinsics and mounting of that camera.",
 )
 LANE = Topic(
-    "lane", ROOT + "/{robot}/lane", schema.LaneEstimate, Rate("every frame", per_frame=EVERY_FRAME),
+    "lane", ROOT + "/{robot}/lane", schema.LaneEstimate, EVERY_FRAME,
     doc="Lane pose and stop line from the lane detector.",
 )
 TRACKER_TARGET = Topic(
     "tracker.target", ROOT + "/{robot}/tracker/{tracker}/target", schema.Target,
-    Rate("every frame (found or not)", per_frame=EVERY_FRAME),
+    Rate("every frame (found or not)", per_frame=1.0),
     doc="The leader as one tracker sees it.",
 )
 PLANNER_CMD = Topic(
-    "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, Rate("every frame", per_frame=EVERY_FRAME),
+    "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, EVERY_FRAME,
     doc="Speed and yaw rate answering a frame seq.",
 )
 PLANNER_STATE = Topic(
@@ -100,7 +100,7 @@ PLANNER_STATE = Topic(
     doc="State machine state, action queue, tracker in use.",
 )
 SIM_TRUTH = Topic(
-    "sim.truth", ROOT + "/sim/truth", schema.GroundTruth, Rate("every frame", per_frame=EVERY_FRAME),
+    "sim.truth", ROOT + "/sim/truth", schema.GroundTruth, EVERY_FRAME,
     doc="Ground truth, for evaluation, datasets and tests only: no driving service reads it.",
 )
 SIM_EPISODE = Topic(
