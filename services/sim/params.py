@@ -66,7 +66,7 @@ class SimParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     marker: MarkerSpec
     autopilot: AutopilotParams
 
-    def world_config(self) -> "WorldConfig":
+    def world_config(self) -> WorldConfig:
         from services.sim.world import WorldConfig
 
         cam = self.camera
@@ -74,7 +74,7 @@ class SimParams(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
                            domain_rand=self.domain_rand, leader=self.leader, marker=self.marker,
                            autopilot=self.autopilot if self.autopilot.enabled else None)
 
-    def episode_config(self) -> "EpisodeConfig":
+    def episode_config(self) -> EpisodeConfig:
         from services.sim.world import EpisodeConfig
 
         return EpisodeConfig(map_name=self.map, seed=self.seed, route=self.route or "", gap_m=self.gap_m,
