@@ -9,7 +9,7 @@ VENV := .venv
 SIM_VENV := .venv-sim
 PIP_FLAGS := --disable-pip-version-check -q
 
-.PHONY: setup demo test system-packages clean
+.PHONY: setup demo test lint system-packages clean
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -42,8 +42,13 @@ DEMO_ARGS ?= --sim-args "--montage runs/demo_montage.png"
 demo: setup
 	$(VENV)/bin/duckiefollow up --until sim $(DEMO_ARGS)
 
+# The lint gate first (ruff, pinned in pyproject's dev extra; rules in pyproject.toml), then the tests.
 test: setup
+	$(VENV)/bin/ruff check .
 	$(VENV)/bin/python -m pytest $(PYTEST_ARGS)
+
+lint: $(VENV)/.installed
+	$(VENV)/bin/ruff check .
 
 clean:
 	rm -rf $(VENV) $(SIM_VENV)
