@@ -62,11 +62,16 @@ class Child:
         self._log = open(log_path, "w") if log_path is not None else None
         pumped = console is not None
         stdout = subprocess.PIPE if pumped else (self._log or subprocess.DEVNULL)
-        self.popen = subprocess.Popen(
-            self.argv, cwd=REPO, env=dict(env), stdout=stdout, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            start_new_session=True, preexec_fn=_die_with_parent, text=pumped, bufsize=1 if pumped else -1,
-            errors="replace" if pumped else None,
-        )
+        try:
+            self.popen = subprocess.Popen(
+                self.argv, cwd=REPO, env=dict(env), stdout=stdout, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                start_new_session=True, preexec_fn=_die_with_parent, text=pumped, bufsize=1 if pumped else -1,
+                errors="replace" if pumped else None,
+            )
+        except OSError:
+            if self._log is not None:
+                self._log.close()
+            raise
         self.pid = self.popen.pid
         self._pump: Optional[threading.Thread] = None
         if pumped:
