@@ -1,6 +1,6 @@
 """Every message that crosses the bus: typed, versioned, msgpack-encoded.
 
-Rules (see DESIGN.md, "Messages"):
+Rules:
 - A message is a msgpack map. Fields are only ever added, with a default, so an
   old recording still decodes; a retired field keeps its name and is marked
   deprecated in its comment. Unknown fields are ignored (forward compatible).
@@ -277,7 +277,7 @@ class GroundTruth(Stamped, kw_only=True):
     collision: bool = False
     off_road: bool = False
     events: list[IntersectionEvent] = []
-    # Added by the sim (issue 3): the marker's black-square corners (x, y) px in
+    # Added with the marker-drawing sim: the marker's black-square corners (x, y) px in
     # OpenCV order (top-left, top-right, bottom-right, bottom-left) when visible.
     marker_corners: list[list[float]] = []
     follower_speed_mps: float = 0.0
