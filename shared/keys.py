@@ -151,19 +151,22 @@ def tracker_name_of(key: str) -> Optional[str]:
     return None
 
 
+def named(items, name: str, what: str):
+    """The item of ``items`` whose ``.name`` is ``name``; a KeyError naming the known ones otherwise.
+    One lookup for topics, queryables and the process table's services."""
+    for item in items:
+        if item.name == name:
+            return item
+    raise KeyError(f"no {what} {name!r}; known: {', '.join(item.name for item in items)}")
+
+
 def topic(name: str) -> Topic:
     """A topic by its short name, e.g. "camera.info"."""
-    for t in TOPICS:
-        if t.name == name:
-            return t
-    raise KeyError(f"no topic {name!r}; known: {', '.join(t.name for t in TOPICS)}")
+    return named(TOPICS, name, "topic")
 
 
 def queryable(name: str) -> Queryable:
-    for q in QUERYABLES:
-        if q.name == name:
-            return q
-    raise KeyError(f"no queryable {name!r}; known: {', '.join(q.name for q in QUERYABLES)}")
+    return named(QUERYABLES, name, "queryable")
 
 
 def robot_of(key: str) -> Optional[str]:

@@ -49,7 +49,7 @@ def generate(out_dir: Path) -> tuple[Path, Path]:
             expected.write(keys.PLANNER_CMD.key(), schema.encode(cmd), t=cmd.stamp)
             expected.write(keys.PLANNER_STATE.key(), schema.encode(state), t=state.stamp)
             world.apply(cmd)
-    print(f"{inputs_path}: {world.seq} frames; turns {planner.turns_taken}; collided {world.collided}")
+    print(f"{inputs_path}: {world.seq} frames; turns {planner.crossing.turns}; collided {world.collided}")
     return inputs_path, expected_path
 
 

@@ -39,7 +39,7 @@ def drive(pieces, seconds, policy="prefer=aruco", trackers=("aruco",), seed=0, l
 def test_follows_through_four_intersections_taking_the_leaders_turns(seed):
     world, planner, log = drive(ROUTE, 45.0, seed=seed)
     leader_turns = [a for kind, a in ROUTE if kind == "intersection"]
-    assert planner.turns_taken == leader_turns
+    assert planner.crossing.turns == leader_turns
     assert planner.detector.decisions == leader_turns  # from the leader, not from the default
     assert not world.collided
     lateral = [abs(entry[4]) for entry in log]
@@ -64,12 +64,12 @@ def test_tracker_killed_mid_run_is_replaced_without_a_stop():
     assert {entry[2] for entry in log[20:150]} == {"aruco"}
     assert {entry[2] for entry in log[151:]} == {"aruco_b"}
     assert all(entry[3] > 0 for entry in log[140:200])
-    assert planner.turns_taken == ["LEFT"]
+    assert planner.crossing.turns == ["LEFT"]
 
 
 def test_fuse_follows_like_prefer():
     world, planner, log = drive(ROUTE[:5], 16.0, policy="fuse", trackers=("aruco", "dolo"))
-    assert planner.turns_taken == ["LEFT"] and not world.collided
+    assert planner.crossing.turns == ["LEFT"] and not world.collided
     assert any(entry[2] == "aruco+dolo" for entry in log)
 
 

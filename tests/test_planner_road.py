@@ -74,7 +74,7 @@ def _approaching(p: Planner, gap: float) -> None:
         p.step(_lane(seq, 0.0, 0.0), _target(seq, 0.45))
     for seq in range(40, 46):
         p.step(_lane(seq, 0.0, 0.0, stop=0.45 - 0.005 * (seq - 40)), _target(seq, gap))
-    assert p.state == sm.APPROACHING_INTERSECTION
+    assert p.fsm.state == sm.APPROACHING_INTERSECTION
 
 
 def test_a_leader_turning_ahead_does_not_make_the_approach_crawl():
@@ -114,7 +114,7 @@ def _path_lead_in(*sets: str) -> float:
     p.queue.push("RIGHT")
     lane = _lane(99, 0.0, 0.0, valid=False, status="no_lines")
     p.actions.start_path("RIGHT", p.odom.pose, lane, 3.0)
-    points = p.path.path.points
+    points = p.crossing.path.path.points
     return math.atan2(points[1][1] - points[0][1], points[1][0] - points[0][0])
 
 

@@ -73,7 +73,7 @@ def drive_to(state: str, event: str) -> Rig:
     # With the leader in view its trail steers us through a lane gap; lost means nothing to steer by.
     rig = Rig("trail.enabled=false") if event == sm.EV_LANE_LOST else Rig()
     rig.run(1.0)
-    assert rig.p.state == sm.FOLLOWING
+    assert rig.p.fsm.state == sm.FOLLOWING
     if state == sm.FOLLOWING:
         return rig
     if state == sm.MOVING_IN_LANE:
@@ -143,12 +143,12 @@ def test_every_transition_happens_from_its_inputs(key):
     src, event = key
     dst = sm.transitions()[key].dst
     rig = drive_to(src, event)
-    assert rig.p.state == src
+    assert rig.p.fsm.state == src
     cause(rig, event)
     rig.until((src, event, dst))
     if dst == sm.STOPPED:
-        assert rig.p.reason == sm.STOP_REASON[event] or rig.p.state != sm.STOPPED
-        assert rig.cmd.linear_mps == 0.0 or rig.p.state != sm.STOPPED
+        assert rig.p.fsm.reason == sm.STOP_REASON[event] or rig.p.fsm.state != sm.STOPPED
+        assert rig.cmd.linear_mps == 0.0 or rig.p.fsm.state != sm.STOPPED
 
 
 def test_table_is_consistent():
@@ -183,11 +183,11 @@ def test_stopped_commands_zero_and_stale_trackers_stop_within_the_watchdog_time(
     assert rig.cmd.linear_mps > 0
     rig.tracker_on = False
     frames = 0
-    while rig.p.state != sm.STOPPED:
+    while rig.p.fsm.state != sm.STOPPED:
         rig.frame()
         frames += 1
     assert frames * DT <= rig.params.watchdog.stale_s + 2 * DT
-    assert rig.p.reason == sm.INPUTS_STALE
+    assert rig.p.fsm.reason == sm.INPUTS_STALE
     assert (rig.cmd.linear_mps, rig.cmd.angular_radps) == (0.0, 0.0)
 
 
@@ -196,7 +196,7 @@ def test_lane_watchdog_from_the_node_stops_and_lane_frames_resume():
     cmd, state = rig.p.inputs_stale()
     assert (cmd.linear_mps, state.state, state.reason) == (0.0, sm.STOPPED, sm.INPUTS_STALE)
     rig.run(0.1)
-    assert rig.p.state == sm.FOLLOWING
+    assert rig.p.fsm.state == sm.FOLLOWING
 
 
 def test_readme_table_is_generated_from_the_table():
@@ -207,7 +207,7 @@ def test_readme_table_is_generated_from_the_table():
 def test_a_stop_line_that_is_not_seen_again_while_it_should_be_is_dropped():
     rig = Rig()
     rig.run(1.0)
-    assert rig.p.state == sm.FOLLOWING
+    assert rig.p.fsm.state == sm.FOLLOWING
     rig.stop_at = rig.p.odom.distance + 0.8  # something red 0.8 m ahead, seen for a few frames
     rig.run(0.2)
     assert rig.p.stop_line_remaining() is not None  # confirmed: three sightings
@@ -219,4 +219,4 @@ def test_a_stop_line_that_is_not_seen_again_while_it_should_be_is_dropped():
 
 def test_a_real_stop_line_is_kept_after_it_leaves_the_view_and_is_taken():
     rig = drive_to(sm.GOING_STRAIGHT, "")  # seen from 0.8 m down to the camera's near edge, then counted down
-    assert rig.p.state == sm.GOING_STRAIGHT
+    assert rig.p.fsm.state == sm.GOING_STRAIGHT

@@ -67,10 +67,7 @@ ENVIRONMENTS = {
 
 
 def by_name(name: str) -> Process:
-    for proc in PROCESSES:
-        if proc.name == name:
-            return proc
-    raise KeyError(f"no service {name!r}; known: {', '.join(p.name for p in PROCESSES)}")
+    return keys.named(PROCESSES, name, "service")
 
 
 def select(names: Optional[str | Iterable[str]] = None) -> list[Process]:

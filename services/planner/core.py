@@ -22,7 +22,7 @@ from typing import Iterable, Optional
 
 from services.planner import events as ev
 from services.planner import state_machine as sm
-from services.planner.actions import EnterActions
+from services.planner.actions import Crossing, EnterActions
 from services.planner.command import CommandLaw
 from services.planner.control import clamp
 from services.planner.lane_watch import LaneWatch
@@ -33,7 +33,6 @@ from services.planner.params import PlannerParams
 from services.planner.stop_line import StopLineCountdown
 from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
 from services.planner.trail import LeaderTrail
-from services.planner.turns import PurePursuit
 from shared import schema
 
 MAX_CHAIN = 4  # transitions one step may chain (STOPPED -> MOVING_IN_LANE -> FOLLOWING); bounded
@@ -133,7 +132,7 @@ class Planner:
             self.actions.enter(before, fired, self.fsm.state, now, pose, lane)
             events = self._events(now)
 
-        v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.path, self._last_cmd[1])
+        v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.crossing.path, self._last_cmd[1])
         self._last_cmd = (v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
         return cmd, self.state_msg(lane.seq, lane.stamp)
@@ -169,9 +168,9 @@ class Planner:
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""
-        in_manoeuvre = self.fsm.state in sm.MANOEUVRES or self.path is not None
+        in_manoeuvre = self.fsm.state in sm.MANOEUVRES or self.crossing.path is not None
         self.lanes.fold_in(lane, pose, self.odom.distance, self._last_cmd[1],
-                           along_grid=self.fsm.state in sm.IN_LANE and self.path is None)
+                           along_grid=self.fsm.state in sm.IN_LANE and self.crossing.path is None)
         self.lanes.note(lane.valid or in_manoeuvre or self._trail_guides(pose), now)
         if lane.stop_line_distance_m is None or in_manoeuvre:
             return
@@ -203,7 +202,7 @@ class Planner:
         line_action = None
         if ev.at_stop_line(self.fsm.state, remaining, self.p):
             line_action = self.queue.peek() or self._decide_at_line(now)
-        path, started = self.path, self.actions.crossing.started_at
+        path, started = self.crossing.path, self.crossing.started_at
         snapshot = ev.Snapshot(
             state=self.fsm.state, lane_stale=self._lane_stale, tracker_fresh=bool(self.trackers.fresh_names(now)),
             lane_invalid_for_s=self.lanes.invalid_for(now), leader_seen=self.leader is not None,
@@ -223,32 +222,16 @@ class Planner:
     # --- state out --------------------------------------------------------------
 
     @property
-    def path(self) -> Optional[PurePursuit]:
-        """The intersection path being driven (None outside intersections)."""
-        return self.actions.crossing.path
-
-    @property
-    def intersections_done(self) -> int:
-        return self.actions.crossing.done
-
-    @property
-    def turns_taken(self) -> list[str]:
-        return self.actions.crossing.turns
-
-    @property
-    def state(self) -> str:
-        return self.fsm.state
-
-    @property
-    def reason(self) -> str:
-        return self.fsm.reason
+    def crossing(self) -> Crossing:
+        """The intersection being crossed (its path, None outside one) and the turns taken so far."""
+        return self.actions.crossing
 
     def state_msg(self, seq: int, stamp: float) -> schema.PlannerState:
         return schema.PlannerState(
             seq=seq, stamp=stamp, state=self.fsm.state, reason=self.fsm.reason, queue=self.queue.items(),
             tracker=self.trackers.in_use, trackers_alive=self.trackers.alive_names(),
             gap_m=None if self.leader is None else self.leader.distance_m,
-            target_gap_m=self.p.gap.target_m, intersections_done=self.intersections_done,
+            target_gap_m=self.p.gap.target_m, intersections_done=self.crossing.done,
         )
 
 

@@ -198,9 +198,9 @@ class PlannerNode:
             if self.planner.defaults_used > self.defaults_logged:
                 self.defaults_logged = self.planner.defaults_used
                 self.log.warning("intersection %d: no sign of the leader's manoeuvre at the line, took the "
-                                 "default %s", state.intersections_done, self.planner.turns_taken[-1])
+                                 "default %s", state.intersections_done, self.planner.crossing.turns[-1])
             self.log.info("intersection %d done: %s, gap %s, state %s, queue %s", state.intersections_done,
-                          self.planner.turns_taken[-1], gap, state.state, list(state.queue) or "[]")
+                          self.planner.crossing.turns[-1], gap, state.state, list(state.queue) or "[]")
 
 
 def main(args, params: PlannerParams) -> int:
