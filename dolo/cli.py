@@ -1,0 +1,246 @@
+"""`duckiefollow dolo SUBCOMMAND`: the DOLO learned tracker's tools (dataset now; train, eval, export next).
+
+    duckiefollow dolo dataset -o runs/dolo --images 3000 --seed 0
+
+`dataset` plans the episodes (`DIR/plan.json`), runs the generator in the sim's environment
+(`python -m dolo.dataset.generate`, which renders and labels the frames from ground truth),
+shows its progress, and then writes the splits, the manifest and README, the YOLO export and
+a contact sheet. Rerunning the same command continues an interrupted run; a different command
+into the same folder is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Optional, Sequence
+
+from tqdm import tqdm
+
+from dolo.dataset import colour_masks, contact_sheet, export, manifest
+from dolo.dataset import plan as plans
+from dolo.dataset import splits as splitting
+from tools.child import _die_with_parent
+from tools.process_table import REPO, interpreter
+
+FULL_SET_IMAGES = 3000  # at least this many on the paper's maps: the sheet is copied to docs/
+DOCS_SHEET = REPO / "docs" / "dolo_dataset_contact_sheet.png"
+STOP_GRACE_S = 5.0
+
+# Asks the sim's environment (where duckietown-world is installed) which names it resolves; one JSON line back.
+_MAP_CHECK = """
+import json, sys
+from services.sim import simulator
+out = {}
+for name in sys.argv[1:]:
+    try:
+        out[name] = {"ok": simulator.resolve_map(name)}
+    except simulator.SimSetupError as err:
+        out[name] = {"error": str(err)}
+print(json.dumps(out))
+"""
+
+
+class UserError(Exception):
+    """Something the user asked for that cannot be done; the text says what and how to fix it."""
+
+
+def check_maps(maps: Sequence[str]) -> None:
+    """UserError naming each map the installed duckietown-world does not know, with close names."""
+    for name in maps:
+        if "/" in name or name.endswith((".yaml", ".yml")):
+            raise UserError(f"map {name!r}: give a map name of the installed duckietown-world package, not a path "
+                            "(episode folders are named after the map)")
+    result = subprocess.run([interpreter("sim"), "-c", _MAP_CHECK, *maps], cwd=REPO, capture_output=True,
+                            text=True, timeout=120)
+    lines = [line for line in result.stdout.splitlines() if line.startswith("{")]
+    if result.returncode != 0 or not lines:
+        raise UserError(f"could not ask the sim's environment for its maps (exit {result.returncode}):\n"
+                        + result.stderr.strip()[-1500:])
+    errors = [entry["error"] for entry in json.loads(lines[-1]).values() if "error" in entry]
+    if errors:
+        raise UserError("\n".join(errors))
+
+
+def run_generator(out_dir: Path, plan: dict, log_path: Path, progress: bool = True) -> None:
+    """Run the generator on DIR/plan.json with the sim's interpreter, drawing its JSON progress lines as a bar.
+
+    No timeout (a full set takes minutes); Ctrl-C or SIGTERM here stops the child (its process group,
+    SIGTERM then SIGKILL) and leaves finished episodes for the next run to keep."""
+    total = sum(e["images"] for e in plan["episodes"])
+    already = sum(e["images"] for e in plan["episodes"] if plans.is_done(out_dir, e["id"]))
+    if already == total:
+        return
+    argv = [interpreter("sim"), "-m", "dolo.dataset.generate", "--plan", str(Path(out_dir) / "plan.json")]
+    seen: set[tuple[str, int]] = set()
+    with open(log_path, "a") as log:
+        log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(argv)}\n")
+        log.flush()
+        # Own session: a Ctrl-C at the terminal reaches only us, and we stop the child ourselves, whole.
+        child = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=log, stdin=subprocess.DEVNULL,
+                                 text=True, start_new_session=True, preexec_fn=_die_with_parent)
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+        bar = tqdm(total=total, initial=already, unit="img", desc="dolo dataset", disable=not progress,
+                   smoothing=0.05)
+        try:
+            for line in child.stdout:
+                event = _progress(line)
+                if event is None:
+                    if line.strip():
+                        log.write(f"(stdout) {line}")
+                    continue
+                key = (str(event.get("episode")), int(event.get("image", len(seen))))
+                if key not in seen:
+                    seen.add(key)
+                    bar.update(1)
+                    bar.set_postfix_str(str(event.get("episode")), refresh=False)
+            code = child.wait()
+        except KeyboardInterrupt:
+            _stop(child)
+            raise
+        finally:
+            bar.close()
+            signal.signal(signal.SIGTERM, previous)
+            if child.poll() is None:
+                _stop(child)
+    if code != 0:
+        tail = [line for line in log_path.read_text(errors="replace").splitlines() if line.strip()]
+        if code == 2 and tail:
+            raise UserError(f"the generator refused the plan: {tail[-1]}")
+        raise RuntimeError(f"the generator exited with {code}; its log {log_path} ends:\n" + "\n".join(tail[-15:]))
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def _progress(line: str) -> Optional[dict]:
+    try:
+        message = json.loads(line)
+    except json.JSONDecodeError:
+        return None
+    return message.get("progress") if isinstance(message, dict) else None
+
+
+def _stop(child: subprocess.Popen) -> None:
+    for sig, wait in ((signal.SIGTERM, STOP_GRACE_S), (signal.SIGKILL, 5.0)):
+        try:
+            os.killpg(child.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            child.wait(wait)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
+def _timing(out_dir: Path, seconds: Optional[float]) -> float:
+    """Generation seconds summed over every run into this folder (a resumed set counts all its runs)."""
+    path = out_dir / "timing.json"
+    runs = json.loads(path.read_text())["runs"] if path.exists() else []
+    if seconds is not None:
+        runs.append({"finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "seconds": round(seconds, 1)})
+        path.write_text(json.dumps({"runs": runs}, indent=1) + "\n")
+    return round(sum(r["seconds"] for r in runs), 1)
+
+
+def finish(out_dir: Path, plan: dict, *, hold_out_map: Optional[str], command: str,
+           seconds: Optional[float] = None, progress: bool = True) -> dict:
+    """Splits, colour-mask agreement, YOLO export, manifest + README and contact sheet from finished episodes."""
+    missing = [e["id"] for e in plan["episodes"] if not plans.is_done(out_dir, e["id"])]
+    if missing:
+        raise RuntimeError(f"{len(missing)} episodes have no DONE file (first: {missing[0]}); rerun to finish them")
+    splits = splitting.make_splits(plan, hold_out_map)
+    splitting.write_splits(out_dir, plan, splits, hold_out_map)
+    labelled = [(plans.episode_dir(out_dir, e["id"]) / label["image"], label)
+                for e in plan["episodes"] for label in plans.read_labels(out_dir, e["id"])]
+    agreement = colour_masks.agreement(tqdm(labelled, desc="colour masks", unit="img", disable=not progress))
+    if plan["options"].get("colour_mask_labels"):
+        counts = export.export_yolo(out_dir, plan, splits, colour_masks.colour_mask_pairs, "colour masks (the paper's)")
+    else:
+        counts = export.export_yolo(out_dir, plan, splits)
+    doc = manifest.build(out_dir, plan, splits, command=command, hold_out_map=hold_out_map, export=counts,
+                         colour_masks=agreement, seconds=seconds)
+    manifest.write(out_dir, doc)
+    contact_sheet.write(out_dir, plan)
+    return doc
+
+
+Validate = Callable[[Sequence[str]], None]
+
+
+def dataset(argv: Sequence[str], validate: Validate = check_maps) -> int:
+    parser = argparse.ArgumentParser(prog="duckiefollow dolo dataset", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("-o", "--output", required=True, help="dataset folder (created; rerun to continue)")
+    parser.add_argument("--maps", default=",".join(plans.PAPER_MAPS),
+                        help="comma-separated map names of the installed duckietown-world (default: the paper's six)")
+    parser.add_argument("--images", type=int, default=FULL_SET_IMAGES, help="images in all (default %(default)s)")
+    parser.add_argument("--seed", type=int, default=0, help="dataset seed: same seed, same set")
+    parser.add_argument("--episode-images", type=int, default=30, help="images per episode (default %(default)s)")
+    parser.add_argument("--domain-rand-share", type=float, default=0.25,
+                        help="share of episodes with the sim's domain randomisation (default %(default)s)")
+    parser.add_argument("--colour-mask-labels", action="store_true",
+                        help="export the paper's colour-mask boxes instead of ground truth "
+                        "(their agreement with ground truth is measured either way)")
+    parser.add_argument("--hold-out-map", default=splitting.DEFAULT_HOLD_OUT,
+                        help="map kept out of training, all its episodes in test_map (default %(default)s; 'none')")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
+    args = parser.parse_args(argv)
+    out_dir = Path(args.output)
+    maps = [m.strip() for m in args.maps.split(",") if m.strip()]
+    hold_out = None if args.hold_out_map.lower() in ("none", "") else args.hold_out_map
+    command = shlex.join(["duckiefollow", "dolo", "dataset", *argv])
+    try:
+        validate(maps)
+        plan = plans.make_plan(maps, args.images, args.seed, args.episode_images, args.domain_rand_share,
+                               args.colour_mask_labels)
+        splitting.make_splits(plan, hold_out)  # refuse a bad --hold-out-map before minutes of rendering
+        plans.write_plan(out_dir, plan)
+        started = time.monotonic()
+        ran = not all(plans.is_done(out_dir, e["id"]) for e in plan["episodes"])
+        run_generator(out_dir, plan, out_dir / "generate.log", progress=not args.no_progress)
+        seconds = _timing(out_dir, time.monotonic() - started if ran else None)
+        doc = finish(out_dir, plan, hold_out_map=hold_out, command=command, seconds=seconds,
+                     progress=not args.no_progress)
+    except (UserError, plans.PlanError) as err:
+        print(f"duckiefollow dolo dataset: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; finished episodes are kept: rerun the same command to continue into {out_dir}",
+              file=sys.stderr)
+        return 130
+    total = doc["counts"]["total"]
+    if maps == list(plans.PAPER_MAPS) and total["images"] >= FULL_SET_IMAGES:
+        shutil.copyfile(out_dir / "contact_sheet.png", DOCS_SHEET)
+    print(f"{out_dir}: {total['images']} images, {sum(total['boxes'].values())} boxes, "
+          f"{total['empty_images']} empty, in {seconds / 60:.1f} min; see {out_dir / 'README.md'}")
+    return 0
+
+
+SUBCOMMANDS = {"dataset": (dataset, "render and label the DOLO dataset in the sim")}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or argv[0] in ("-h", "--help") or argv[0] not in SUBCOMMANDS:
+        lines = ["usage: duckiefollow dolo SUBCOMMAND [ARGS...]", "", "subcommands:"]
+        lines += [f"  {name:<10} {doc}" for name, (_, doc) in SUBCOMMANDS.items()]
+        known = not argv or argv[0] in ("-h", "--help")
+        print(("" if known else f"duckiefollow dolo: unknown subcommand {argv[0]!r}\n\n") + "\n".join(lines),
+              file=sys.stdout if known else sys.stderr)
+        return 0 if known else 2
+    return SUBCOMMANDS[argv[0]][0](argv[1:])
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
