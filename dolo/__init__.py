@@ -1,0 +1,1 @@
+"""DOLO ("Duckies Only Look Once"): the learned tracker's dataset, model and training."""
