@@ -70,8 +70,10 @@ def check_maps(maps: Sequence[str]) -> None:
         raise UserError("\n".join(errors))
 
 
-def run_generator(out_dir: Path, plan: dict, log_path: Path, progress: bool = True) -> None:
-    """Run the generator on DIR/plan.json with the sim's interpreter, drawing its JSON progress lines as a bar.
+def run_generator(out_dir: Path, plan: dict, log_path: Path, progress: bool = True,
+                  argv: Optional[Sequence[str]] = None) -> None:
+    """Run the generator on DIR/plan.json with the sim's interpreter, drawing its JSON progress lines as a bar
+    (one step per (episode, image) reported, on top of the images of episodes already DONE).
 
     No timeout (a full set takes minutes); Ctrl-C or SIGTERM here stops the child (its process group,
     SIGTERM then SIGKILL) and leaves finished episodes for the next run to keep."""
@@ -79,7 +81,10 @@ def run_generator(out_dir: Path, plan: dict, log_path: Path, progress: bool = Tr
     already = sum(e["images"] for e in plan["episodes"] if plans.is_done(out_dir, e["id"]))
     if already == total:
         return
-    argv = [interpreter("sim"), "-m", "dolo.dataset.generate", "--plan", str(Path(out_dir) / "plan.json")]
+    plan_path = str(Path(out_dir) / "plan.json")
+    # argv: a test double's command (it gets --plan PATH too); the real one runs in the sim's environment.
+    argv = [*argv, "--plan", plan_path] if argv else [interpreter("sim"), "-m", "dolo.dataset.generate", "--plan",
+                                                       plan_path]
     seen: set[tuple[str, int]] = set()
     with open(log_path, "a") as log:
         log.write(f"# {time.strftime('%Y-%m-%d %H:%M:%S')} {shlex.join(argv)}\n")
@@ -178,7 +183,8 @@ def finish(out_dir: Path, plan: dict, *, hold_out_map: Optional[str], command: s
 Validate = Callable[[Sequence[str]], None]
 
 
-def dataset(argv: Sequence[str], validate: Validate = check_maps) -> int:
+def dataset(argv: Sequence[str], validate: Validate = check_maps, generator: Optional[Sequence[str]] = None) -> int:
+    """The `dataset` subcommand; ``validate`` and ``generator`` are seams for tests (the real ones by default)."""
     parser = argparse.ArgumentParser(prog="duckiefollow dolo dataset", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("-o", "--output", required=True, help="dataset folder (created; rerun to continue)")
@@ -208,7 +214,7 @@ def dataset(argv: Sequence[str], validate: Validate = check_maps) -> int:
         plans.write_plan(out_dir, plan)
         started = time.monotonic()
         ran = not all(plans.is_done(out_dir, e["id"]) for e in plan["episodes"])
-        run_generator(out_dir, plan, out_dir / "generate.log", progress=not args.no_progress)
+        run_generator(out_dir, plan, out_dir / "generate.log", progress=not args.no_progress, argv=generator)
         seconds = _timing(out_dir, time.monotonic() - started if ran else None)
         doc = finish(out_dir, plan, hold_out_map=hold_out, command=command, seconds=seconds,
                      progress=not args.no_progress)

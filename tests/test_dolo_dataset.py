@@ -303,6 +303,83 @@ def test_cli_names_its_subcommands(capsys):
     assert cli.main(["nope"]) == 2 and "unknown subcommand 'nope'" in capsys.readouterr().err
 
 
+# A stand-in for the generator (run as `python -c`, from the repo root): it keeps the agreed protocol (skips DONE
+# episodes, JSON progress lines on stdout, logs on stderr, exit 2 with one line on a user error) and draws the
+# synthetic frames. MODE: "ok", "refuse" (exit 2), "hang" (stalls after its first episode).
+FAKE_GENERATOR = """
+import json, os, sys, time
+from pathlib import Path
+from dolo.dataset import plan as plans
+from tests.test_dolo_dataset import write_synthetic
+path = Path(sys.argv[sys.argv.index("--plan") + 1])
+plan, out = json.loads(path.read_text()), path.parent
+(out / "fake.pid").write_text(str(os.getpid()))
+if MODE == "refuse":
+    print("generate: option jpeg_quality must be 1..100", file=sys.stderr)
+    sys.exit(2)
+for episode in plan["episodes"]:
+    if plans.is_done(out, episode["id"]):
+        continue
+    print("rendering", episode["id"], file=sys.stderr, flush=True)
+    write_synthetic(out, {"episodes": [episode]})
+    for k in range(episode["images"]):
+        print(json.dumps({"progress": {"episode": episode["id"], "image": k, "images_done": k + 1}}), flush=True)
+    if MODE == "hang":
+        time.sleep(120)
+"""
+
+
+def _fake(mode):
+    return [sys.executable, "-c", f"MODE = {mode!r}\n" + FAKE_GENERATOR]
+
+
+def _argv(out_dir):
+    return ["-o", str(out_dir), "--maps", ",".join(MAPS), "--images", "24", "--seed", "5", "--episode-images", "4",
+            "--no-progress"]
+
+
+def test_cli_runs_the_generator_and_resumes_where_it_stopped(tmp_path):
+    out_dir = tmp_path / "set"
+    assert cli.dataset(_argv(out_dir), validate=_no_check, generator=_fake("ok")) == 0
+    plan = plans.read_plan(out_dir)
+    assert all(plans.is_done(out_dir, e["id"]) for e in plan["episodes"])
+    def rendered():
+        return [line for line in (out_dir / "generate.log").read_text().splitlines() if line.startswith("rendering")]
+    assert len(rendered()) == len(plan["episodes"])
+    first = json.loads((out_dir / "manifest.json").read_text())
+    assert first["counts"]["total"]["images"] == 24
+    # An interrupted run: one episode without DONE. The rerun renders that one only.
+    (plans.episode_dir(out_dir, "udem1-0001") / "DONE").unlink()
+    assert cli.dataset(_argv(out_dir), validate=_no_check, generator=_fake("ok")) == 0
+    assert rendered()[len(plan["episodes"]):] == ["rendering udem1-0001"]
+    again = json.loads((out_dir / "manifest.json").read_text())
+    assert again["labels_sha256_all"] == first["labels_sha256_all"]
+    assert len(json.loads((out_dir / "timing.json").read_text())["runs"]) == 2
+
+
+def test_cli_reports_the_generators_refusal(tmp_path, capsys):
+    assert cli.dataset(_argv(tmp_path), validate=_no_check, generator=_fake("refuse")) == 2
+    assert "the generator refused the plan: generate: option jpeg_quality must be 1..100" in capsys.readouterr().err
+
+
+def test_cli_stops_the_generator_when_interrupted(tmp_path, capsys):
+    import threading
+    # SIGTERM to this process once the stand-in has finished its first episode and stalls: as a Ctrl-C would.
+    def interrupt():
+        for _ in range(200):
+            if (tmp_path / "episodes" / "udem1-0000" / "DONE").exists():
+                break
+            threading.Event().wait(0.05)
+        os.kill(os.getpid(), signal.SIGTERM)
+    threading.Thread(target=interrupt, daemon=True).start()
+    assert cli.dataset(_argv(tmp_path), validate=_no_check, generator=_fake("hang")) == 130
+    assert "rerun the same command to continue" in capsys.readouterr().err
+    pid = int((tmp_path / "fake.pid").read_text())
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)  # stopped and reaped
+    assert plans.is_done(tmp_path, "udem1-0000") and not plans.is_done(tmp_path, "udem1-0001")
+
+
 @pytest.mark.sim
 @pytest.mark.skipif(not Path(SIM_PYTHON).exists() or not (REPO / "dolo" / "dataset" / "generate.py").exists(),
                     reason="needs the sim environment and the generator (dolo/dataset/generate.py)")

@@ -3,12 +3,16 @@ with the ground-truth boxes.
 
 The paper thresholded yellow for duckies and red for its duckiebots (HSV), cleaned the mask
 with a morphological open and close, and boxed the largest contour: one box per class per
-image. Our sim's duckiebots are not red: their body is a saturated dark blue (HSV hue about
-120 of 180, saturation above 200, value 70..100 in the sim's frames), with a yellow duckie
-riding on top. A faithful port thresholds the robot's body colour, so the duckiebot range
-here is that blue; the sky (hue about 100, paler) stays out. The yellow range takes the
-duckies' yellow (hue about 25) and, as in the paper, also the lane's yellow dashes and the
-duckie on a robot's roof: that is the cost we measure.
+image. Our sim draws its duckiebots in several body colours (measured on generated frames:
+red, hue 0..10 of 180, about a third; a saturated dark blue, hue 110..130, value 70..100,
+about a third, the leader among them; green, hue 40..60, the rest), each with a yellow
+duckie riding on top. A faithful port keeps the paper's red range and adds the blue, so
+that it is the method (threshold, largest contour) being measured and not a colour the
+paper never saw; green is left out, as grass has the same hue and a paper-style rule
+could not take one without the other. The sky (hue about 100, paler) stays out of the blue.
+The yellow range takes the duckies' yellow (hue about 25) and, as in the paper, also the
+lane's yellow dashes and a robot's roof duckie; the red one, as in the paper, also stop
+lines and signs: that is the cost we measure.
 """
 
 from __future__ import annotations
@@ -24,10 +28,16 @@ from dolo.dataset.export import CLASSES, clipped_box
 # OpenCV HSV: hue 0..179, saturation and value 0..255. (low, high) pairs; several ranges are OR-ed.
 HSV_RANGES = {
     "duckie": [((18, 120, 80), (35, 255, 255))],
-    "duckiebot": [((108, 150, 35), (132, 255, 255))],
+    # The paper's red (hue wraps at 180, so two ranges), and the sim's blue body.
+    "duckiebot": [((0, 120, 60), (10, 255, 255)), ((170, 120, 60), (179, 255, 255)),
+                  ((108, 150, 35), (132, 255, 255))],
 }
-KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
-MIN_CONTOUR_AREA_PX = 30  # a smaller blob after the open is noise, not an object
+# Open small (a far robot is a few pixels tall and a 5x5 open erases it), close wider (a robot's body is cut into
+# pieces by its wheels, marker and roof duckie). Chosen on generated frames: 5/5 gave a duckiebot mean IoU of 0.11,
+# 3/9 0.16, 3/15 0.18 but merges neighbours; duckies barely change.
+OPEN_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (3, 3))
+CLOSE_KERNEL = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (9, 9))
+MIN_CONTOUR_AREA_PX = 10  # a smaller blob after the open is noise, not an object
 IOU_GOOD = 0.5
 
 
@@ -37,8 +47,8 @@ def mask(image_bgr: np.ndarray, class_name: str) -> np.ndarray:
     combined = np.zeros(hsv.shape[:2], np.uint8)
     for low, high in HSV_RANGES[class_name]:
         combined |= cv2.inRange(hsv, np.array(low, np.uint8), np.array(high, np.uint8))
-    opened = cv2.morphologyEx(combined, cv2.MORPH_OPEN, KERNEL)
-    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, KERNEL)
+    opened = cv2.morphologyEx(combined, cv2.MORPH_OPEN, OPEN_KERNEL)
+    return cv2.morphologyEx(opened, cv2.MORPH_CLOSE, CLOSE_KERNEL)
 
 
 def colour_boxes(image_bgr: np.ndarray) -> dict[str, Optional[list[float]]]:
@@ -114,7 +124,8 @@ def agreement(labelled_images: Iterable[tuple[Path, dict]]) -> dict:
             entry["ious"] += scores
             if len(truth) == 1:
                 entry["single_ious"] += scores
-    result: dict = {"images": images, "iou_good": IOU_GOOD, "hsv_ranges": HSV_RANGES, "classes": {}}
+    result: dict = {"images": images, "iou_good": IOU_GOOD, "hsv_ranges": HSV_RANGES,
+                    "open_close_px": [OPEN_KERNEL.shape[0], CLOSE_KERNEL.shape[0]], "classes": {}}
     for class_name, entry in per.items():
         ious, single = np.array(entry["ious"]), np.array(entry["single_ious"])
         result["classes"][class_name] = {
