@@ -214,7 +214,11 @@ def dataset(argv: Sequence[str], validate: Validate = check_maps, generator: Opt
         plans.write_plan(out_dir, plan)
         started = time.monotonic()
         ran = not all(plans.is_done(out_dir, e["id"]) for e in plan["episodes"])
-        run_generator(out_dir, plan, out_dir / "generate.log", progress=not args.no_progress, argv=generator)
+        try:
+            run_generator(out_dir, plan, out_dir / "generate.log", progress=not args.no_progress, argv=generator)
+        except KeyboardInterrupt:
+            _timing(out_dir, time.monotonic() - started)  # an interrupted run's time counts toward the set's total
+            raise
         seconds = _timing(out_dir, time.monotonic() - started if ran else None)
         doc = finish(out_dir, plan, hold_out_map=hold_out, command=command, seconds=seconds,
                      progress=not args.no_progress)

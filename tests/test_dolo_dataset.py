@@ -378,6 +378,7 @@ def test_cli_stops_the_generator_when_interrupted(tmp_path, capsys):
     with pytest.raises(ProcessLookupError):
         os.kill(pid, 0)  # stopped and reaped
     assert plans.is_done(tmp_path, "udem1-0000") and not plans.is_done(tmp_path, "udem1-0001")
+    assert len(json.loads((tmp_path / "timing.json").read_text())["runs"]) == 1  # its time counts toward the total
 
 
 @pytest.mark.sim
