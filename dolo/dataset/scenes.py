@@ -21,6 +21,7 @@ from services.sim import simulator as simmod
 from services.sim.leader import LeaderConfig
 from services.sim.marker import MarkerSpec
 from services.sim.route import LaneGraph, distance_to_polygon
+from shared import bins
 from shared.geometry import wrap_angle
 
 TARGET_KINDS = ("duckiebot", "duckie")
@@ -32,6 +33,7 @@ DUCKIE_SCALES = (0.04, 0.053, 0.06)  # the duckie sizes the maps use (6 and 8 cm
 RADIUS = {"duckiebot": 0.12, "duckie": 0.045}  # planar clearance between placed objects
 OFFSET_SD_M, OFFSET_MAX_M = 0.025, 0.06
 WANDER_SD, WANDER_MAX = math.radians(7.0), math.radians(15.0)
+FAR_M = 2.2  # the far bin (beyond 1 m) reaches this
 HALF_FOV_MARGIN = math.radians(8.0)  # bearings a little past the image edge, for cut-off objects
 
 
@@ -206,10 +208,9 @@ class SceneSampler:
         r = RADIUS[item.cls]
         near = 0.15 if item.cls == "duckiebot" else 0.08
         for _ in range(tries):
-            d = distance if distance is not None else (
-                float(rng.uniform(near, 1.8)) if rng.random() < 0.85 else float(rng.uniform(1.8, 3.0)))
+            d = distance if distance is not None else self._distance(rng, near)
             b = bearing if bearing is not None else float(rng.uniform(-1, 1)) * (self.half_hfov + HALF_FOV_MARGIN)
-            if rng.random() < 0.7:
+            if rng.random() < 0.75:
                 yaw = float(np.clip(rng.normal(0.0, math.radians(35.0)), -math.pi / 2, math.pi / 2))
             else:
                 yaw = float(rng.uniform(-math.pi, math.pi))
@@ -223,6 +224,14 @@ class SceneSampler:
             scene.placed.append(item)
             return d, b
         return None
+
+    @staticmethod
+    def _distance(rng, near: float) -> float:
+        """A centre distance with every distance bin about equally likely: a bin first, then a
+        distance in it (uniform distances would fill the wide far bin and starve the near ones)."""
+        edges = [near, *(e for e in bins.DISTANCE_EDGES_M if e > near), FAR_M]
+        k = int(rng.integers(len(edges) - 1))
+        return float(rng.uniform(edges[k], edges[k + 1]))
 
     def _negative(self, rng) -> Scene | None:
         """The camera turned toward a decoy: a stop line ahead, or a sign, building, cone..."""
