@@ -242,6 +242,30 @@ def test_colour_mask_agreement_on_the_committed_sample():
             assert 0.0 <= entry["mean_iou"] <= 1.0 and 0.0 <= entry["share_iou_ge_0_5"] <= 1.0, name
 
 
+@pytest.mark.skipif(not (SAMPLE / "plan.json").exists(), reason="the committed sample is not there yet")
+def test_the_main_side_on_real_generator_frames(tmp_path):
+    """Splits, YOLO export, manifest, colour masks and sheet on a copy of the committed sample (real frames)."""
+    import shutil
+    out_dir = tmp_path / "sample"
+    shutil.copytree(SAMPLE, out_dir)
+    plan = plans.read_plan(out_dir)
+    doc = cli.finish(out_dir, plan, hold_out_map="regress_4way_adam", command="test", progress=False)
+    labels = list(plans.iter_labels(out_dir, plan))
+    assert doc["counts"]["total"]["images"] == len(labels) == 16
+    assert doc["counts"]["per_split"]["test_map"]["images"] == 8 and doc["counts"]["per_split"]["train"]["images"] == 8
+    kept = sum(export.clipped_box(o, W, H) is not None for label in labels for o in label["objects"])
+    assert sum(doc["counts"]["total"]["boxes"].values()) == kept
+    for split in ("train", "test_map"):
+        for label_file in sorted((out_dir / "yolo" / split / "labels").glob("*.txt")):
+            episode_id, frame = label_file.stem.rsplit("_", 1)
+            label = plans.read_labels(out_dir, episode_id)[int(frame)]
+            want = [b for o in label["objects"] for b in [export.clipped_box(o, W, H)] if b is not None]
+            got = [box for _, box in export.read_yolo(label_file, W, H)]
+            assert len(got) == len(want) and all(np.allclose(a, b, atol=0.01) for a, b in zip(got, want))
+    assert doc["colour_masks"]["images"] == 16
+    assert (out_dir / "contact_sheet.png").exists() and "Per map (Table I)" in (out_dir / "README.md").read_text()
+
+
 def test_contact_sheet_draws_a_grid(synthetic):
     out_dir, plan = synthetic
     picked = contact_sheet.pick(out_dir, plan, 16)

@@ -19,26 +19,46 @@ COLOURS = {"duckiebot": (255, 0, 255), "duckie": (255, 255, 0)}  # BGR: magenta 
 FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
+def _interest(label: dict) -> float:
+    """The tallest kept box's height: a tile shows best what is big enough to read."""
+    heights = [box[3] - box[1] for o in label["objects"]
+               for box in [clipped_box(o, label["width"], label["height"])] if box is not None]
+    return max(heights, default=0.0)
+
+
 def pick(out_dir: Path, plan: dict, count: int = 16, episode_ids: Optional[list[str]] = None) -> list[tuple[str, dict]]:
-    """Up to ``count`` (episode id, label) pairs, taken in turn from each (map, scene) group so that every map
-    and scene kind shows; within a group the frames are spread over its length. Deterministic."""
-    groups: dict[tuple[str, str], list[tuple[str, dict]]] = {}
+    """Up to ``count`` (episode id, label) pairs: the scene kinds in turn, each time on the next map of that kind, and
+    within a (scene, map) group frames from the tallest-box quarter down. Deterministic."""
+    groups: dict[str, dict[str, list[tuple[str, dict]]]] = {}
     for episode in plan["episodes"]:
         if episode_ids is not None and episode["id"] not in episode_ids:
             continue
         for label in read_labels(out_dir, episode["id"]):
-            groups.setdefault((label["map"], label.get("scene", "")), []).append((episode["id"], label))
-    # Scene-major order: the first round shows every scene kind before any map repeats one.
-    keys = sorted(groups, key=lambda k: (k[1], k[0]))
+            groups.setdefault(label.get("scene", ""), {}).setdefault(label["map"], []).append((episode["id"], label))
+    for by_map in groups.values():
+        for frames in by_map.values():
+            frames.sort(key=lambda pair: (-_interest(pair[1]), pair[0], pair[1]["frame"]))
+    scenes = sorted(groups)
     chosen: list[tuple[str, dict]] = []
-    round_ = 0
-    while len(chosen) < count and any(round_ < len(g) for g in groups.values()):
-        for key in keys:
-            frames = groups[key]
-            if round_ < len(frames) and len(chosen) < count:
-                # Golden-ratio stepping spreads picks over the group rather than taking its first frames.
-                chosen.append(frames[int(round_ * 0.618 * len(frames) + len(frames) // 2) % len(frames)])
-        round_ += 1
+    used: dict[tuple[str, str], int] = {}
+    turn = 0
+    while len(chosen) < count and sum(len(f) for m in groups.values() for f in m.values()) > len(chosen):
+        scene = scenes[turn % len(scenes)]
+        maps = sorted(groups[scene])
+        # Offset by the scene's index so that the first round already spreads the scenes over different maps.
+        for step in range(len(maps)):
+            map_name = maps[(turn // len(scenes) + scenes.index(scene) + step) % len(maps)]
+            frames = groups[scene][map_name]
+            taken = used.get((scene, map_name), 0)
+            if taken < len(frames):
+                # From the tallest quarter down: readable boxes, not only the ones that fill the frame.
+                index = int(len(frames) * ((0.25 + 0.35 * taken) % 1.0))
+                while frames[index] in chosen:
+                    index = (index + 1) % len(frames)
+                chosen.append(frames[index])
+                used[(scene, map_name)] = taken + 1
+                break
+        turn += 1
     return chosen
 
 
