@@ -23,6 +23,7 @@ ENV = {"PYTHONPATH": str(REPO), "PATH": "/usr/bin:/bin"}
 PLAN = {"seed": 0, "options": {"jpeg_quality": 90, "colour_mask_labels": False}, "episodes": [
     {"id": "udem1-0000", "map": "udem1", "seed": 5, "images": 10, "domain_rand": False},
     {"id": "ETH_small_intersect-0000", "map": "ETH_small_intersect", "seed": 6, "images": 4, "domain_rand": True},
+    {"id": "ETH_small_intersect-0001", "map": "ETH_small_intersect", "seed": 7, "images": 3, "domain_rand": True},
 ]}
 CENTRE_HEIGHT_M = {"duckiebot": 0.067, "duckie": 0.035}  # mesh box centres above the floor, about
 
@@ -50,7 +51,7 @@ def first_run(tmp_path_factory):
 def test_progress_lines_only_on_stdout_and_files_in_place(first_run):
     out, proc = first_run
     lines = [json.loads(line) for line in proc.stdout.splitlines()]
-    assert [p["progress"]["images_done"] for p in lines] == list(range(1, 15))
+    assert [p["progress"]["images_done"] for p in lines] == list(range(1, 18))
     for ep in PLAN["episodes"]:
         d = out / "episodes" / ep["id"]
         assert (d / "DONE").exists()
@@ -110,16 +111,20 @@ def test_same_plan_same_labels_and_a_partial_episode_is_redone(first_run, tmp_pa
     assert generate(again).returncode == 0
     for ep in PLAN["episodes"]:
         assert read_labels(again, ep["id"]) == read_labels(out, ep["id"])
-    # Interrupted mid-episode: no DONE, half the images. The rerun skips the finished one and redoes this one.
+    # Interrupted mid-episode: no DONE, an image missing. A rerun skips the finished episodes and redoes
+    # this one whole; and ETH_small_intersect-0001, first rendered on the simulator that had just rendered
+    # -0000, comes out the same on a fresh one.
     partial = again / "episodes" / "udem1-0000"
     (partial / "DONE").unlink()
     (partial / "labels.jsonl").unlink()
-    (partial / "images" / "000003.jpg").unlink(missing_ok=True)
+    (partial / "images" / "000003.jpg").unlink()
+    (again / "episodes" / "ETH_small_intersect-0001" / "DONE").unlink()
     proc = generate(again)
     assert proc.returncode == 0, proc.stderr[-3000:]
     done = [json.loads(line)["progress"]["episode"] for line in proc.stdout.splitlines()]
-    assert set(done) == {"udem1-0000"}
-    assert read_labels(again, "udem1-0000") == read_labels(out, "udem1-0000")
+    assert set(done) == {"udem1-0000", "ETH_small_intersect-0001"}
+    for episode in ("udem1-0000", "ETH_small_intersect-0001"):
+        assert read_labels(again, episode) == read_labels(out, episode)
     image = "images/000003.jpg"
     assert (partial / image).read_bytes() == (out / "episodes" / "udem1-0000" / image).read_bytes()
 

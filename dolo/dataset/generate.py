@@ -79,29 +79,30 @@ def log(msg: str) -> None:
 
 
 class Generator:
-    """Episodes rendered in order, with one simulator per map kept across that map's episodes;
-    a domain-randomised episode gets a fresh simulator seeded by it (its objects' colours are
-    drawn when the map loads, so reuse would make them depend on what ran before)."""
+    """Episodes rendered in order, with one simulator per map (and one more for its domain-randomised
+    episodes: the flag is fixed when a simulator is made) kept across that map's episodes. Each episode
+    starts with ``seed`` and ``reset``, which redraw everything random about the sim (lighting, colours,
+    textures, camera, optional objects) from the episode's seed, and the scene's own objects are out of
+    the simulator at that moment, so an episode renders the same on a fresh or a reused simulator."""
 
     def __init__(self, plan: Plan, root: Path, progress):
         self.plan, self.root, self.progress = plan, root, progress
         self.images_done = 0
-        self._sims: dict[str, object] = {}
+        self._sims: dict[tuple[str, bool], tuple] = {}
 
     def sim_for(self, ep: Episode):
         from dolo.dataset.idrender import IdRenderer
         from dolo.dataset.scenes import SceneSampler
         from services.sim import simulator as simmod
 
-        if ep.domain_rand:
-            sim = simmod.make_simulator(ep.map, width=640, height=480, frame_rate=30, seed=ep.seed, domain_rand=True)
-            return sim, SceneSampler(sim), IdRenderer(sim), True
-        if ep.map not in self._sims:
-            for old in list(self._sims):  # one map's simulator alive at a time
+        key = (ep.map, ep.domain_rand)
+        if key not in self._sims:
+            for old in [k for k in self._sims if k[0] != ep.map]:  # one map's simulators alive at a time
                 _close(self._sims.pop(old)[0])
-            sim = simmod.make_simulator(ep.map, width=640, height=480, frame_rate=30, seed=0)
-            self._sims[ep.map] = (sim, SceneSampler(sim), IdRenderer(sim))
-        return (*self._sims[ep.map], False)
+            sim = simmod.make_simulator(ep.map, width=640, height=480, frame_rate=30, seed=0,
+                                        domain_rand=ep.domain_rand)
+            self._sims[key] = (sim, SceneSampler(sim), IdRenderer(sim))
+        return self._sims[key]
 
     def run(self) -> None:
         todo = []
@@ -110,7 +111,7 @@ class Generator:
                 self.images_done += ep.images
             else:
                 todo.append(ep)
-        # Grouped by map (first appearance order) so a map's simulator starts once.
+        # Grouped by map (first appearance order) so a map's simulators start once.
         order = {m: i for i, m in reversed(list(enumerate(ep.map for ep in todo)))}
         todo.sort(key=lambda ep: order[ep.map])
         log(f"dolo generate: {len(todo)} episodes to render, {self.images_done} images already done")
@@ -132,39 +133,35 @@ class Generator:
         if out.exists():
             shutil.rmtree(out)  # a partial episode from an interrupted run: redo it whole
         (out / "images").mkdir(parents=True)
-        sim, sampler, renderer, own = self.sim_for(ep)
-        try:
-            sim.seed(ep.seed)
-            sim.reset()  # lighting, colours and the camera of domain randomisation, per episode
-            cam = lab.camera_model(sim)
-            info = lab.camera_info(cam)
-            rng = np.random.default_rng(np.random.SeedSequence([ep.seed, _stable_hash(ep.map)]))
-            lines = []
-            for k in range(ep.images):
-                scene = sampler.sample(rng)
-                if scene.kind == "empty":
-                    scene = self._empty(sampler, renderer, rng, scene)
-                sampler.apply(scene)
-                try:
-                    img = sim.render_obs()
-                    objects, negatives = lab.label_frame(sim, renderer, sampler.targets(scene), cam)
-                    if lab.stop_line_in_view(cam, lab.render_pos(sim), float(sim.cur_angle), sampler.approaches):
-                        negatives = ["stop_line"] + negatives
-                finally:
-                    sampler.clear(scene)
-                name = f"images/{k:06d}.jpg"
-                if not cv2.imwrite(str(out / name), np.ascontiguousarray(img[:, :, ::-1]),
-                                   [cv2.IMWRITE_JPEG_QUALITY, self.plan.jpeg_quality]):
-                    raise OSError(f"cannot write {out / name}")
-                lines.append(json.dumps({
-                    "image": name, "episode": ep.id, "map": ep.map, "frame": k, "width": cam.width,
-                    "height": cam.height, "domain_rand": ep.domain_rand, "scene": _scene_tag(scene.kind, objects),
-                    "negatives": negatives, "camera": info, "objects": objects}, sort_keys=False))
-                self.images_done += 1
-                self.progress({"progress": {"episode": ep.id, "image": k, "images_done": self.images_done}})
-        finally:
-            if own:
-                _close(sim)
+        sim, sampler, renderer = self.sim_for(ep)
+        sim.seed(ep.seed)
+        sim.reset()  # lighting, colours and the camera of domain randomisation, per episode
+        cam = lab.camera_model(sim)
+        info = lab.camera_info(cam)
+        rng = np.random.default_rng(np.random.SeedSequence([ep.seed, _stable_hash(ep.map)]))
+        lines = []
+        for k in range(ep.images):
+            scene = sampler.sample(rng)
+            if scene.kind == "empty":
+                scene = self._empty(sampler, renderer, rng, scene)
+            sampler.apply(scene)
+            try:
+                img = sim.render_obs()
+                objects, negatives = lab.label_frame(sim, renderer, sampler.targets(scene), cam)
+                if lab.stop_line_in_view(cam, lab.render_pos(sim), float(sim.cur_angle), sampler.approaches):
+                    negatives = ["stop_line"] + negatives
+            finally:
+                sampler.clear(scene)
+            name = f"images/{k:06d}.jpg"
+            if not cv2.imwrite(str(out / name), np.ascontiguousarray(img[:, :, ::-1]),
+                               [cv2.IMWRITE_JPEG_QUALITY, self.plan.jpeg_quality]):
+                raise OSError(f"cannot write {out / name}")
+            lines.append(json.dumps({
+                "image": name, "episode": ep.id, "map": ep.map, "frame": k, "width": cam.width,
+                "height": cam.height, "domain_rand": ep.domain_rand, "scene": _scene_tag(scene.kind, objects),
+                "negatives": negatives, "camera": info, "objects": objects}, sort_keys=False))
+            self.images_done += 1
+            self.progress({"progress": {"episode": ep.id, "image": k, "images_done": self.images_done}})
         tmp = out / "labels.jsonl.tmp"
         tmp.write_text("".join(line + "\n" for line in lines))
         os.replace(tmp, out / "labels.jsonl")

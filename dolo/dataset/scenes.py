@@ -93,7 +93,7 @@ class SceneSampler:
                            and any(n.in_intersection for n in self.graph.successors(s))]
         self.footprints = [c for _, c in sim.static_footprints()]
         self.map_objects = list(sim.objects)
-        self.decoys = [o for o in self.map_objects if o.kind not in TARGET_KINDS and o.visible]
+        self.decoys = [o for o in self.map_objects if o.kind not in TARGET_KINDS]  # visibility: per episode
         self.marker = marker or MarkerSpec()
         self._leader = None
         self._bots: dict[tuple[str, int], PlainBot] = {}
@@ -246,7 +246,10 @@ class SceneSampler:
             wander = float(np.clip(rng.normal(0.0, WANDER_SD), -WANDER_MAX, WANDER_MAX))
             xy = point + offset * np.array([-math.sin(heading), math.cos(heading)])
             return Scene("negative", xy, wrap_angle(heading + wander))
-        decoy = self.decoys[int(rng.integers(len(self.decoys)))]
+        shown = [o for o in self.decoys if o.visible]  # domain randomisation hides optional objects
+        if not shown:
+            return None
+        decoy = shown[int(rng.integers(len(shown)))]
         target = np.array([decoy.pos[0], -decoy.pos[2]])
         for _ in range(40):
             xy, heading = self.follower_pose(rng)
