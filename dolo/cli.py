@@ -198,13 +198,17 @@ def dataset(argv: Sequence[str], validate: Validate = check_maps, generator: Opt
     parser.add_argument("--colour-mask-labels", action="store_true",
                         help="export the paper's colour-mask boxes instead of ground truth "
                         "(their agreement with ground truth is measured either way)")
-    parser.add_argument("--hold-out-map", default=splitting.DEFAULT_HOLD_OUT,
-                        help="map kept out of training, all its episodes in test_map (default %(default)s; 'none')")
+    parser.add_argument("--hold-out-map", default="auto",
+                        help=f"map kept out of training, all its episodes in test_map; 'none', or 'auto' (default): "
+                        f"{splitting.DEFAULT_HOLD_OUT} if among the maps, else the last map named, if two or more")
     parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = parser.parse_args(argv)
     out_dir = Path(args.output)
     maps = [m.strip() for m in args.maps.split(",") if m.strip()]
-    hold_out = None if args.hold_out_map.lower() in ("none", "") else args.hold_out_map
+    if args.hold_out_map == "auto":
+        hold_out = splitting.default_hold_out(maps)
+    else:
+        hold_out = None if args.hold_out_map.lower() in ("none", "") else args.hold_out_map
     command = shlex.join(["duckiefollow", "dolo", "dataset", *argv])
     try:
         validate(maps)

@@ -144,6 +144,9 @@ def test_splits_refuse_a_hold_out_map_outside_the_plan():
     with pytest.raises(plans.PlanError, match="only map"):
         splitting.make_splits(plans.make_plan(["udem1"], 10), "udem1")
     assert splitting.make_splits(plans.make_plan(["udem1"], 10), None)["test_map"] == []
+    assert splitting.default_hold_out(list(plans.PAPER_MAPS)) == "loop_dyn_duckiebots"
+    assert splitting.default_hold_out(["udem1", "4way"]) == "4way"
+    assert splitting.default_hold_out(["udem1"]) is None
 
 
 # manifest
@@ -412,7 +415,7 @@ def test_cli_end_to_end_on_the_real_generator(tmp_path):
     """One map, one episode of three images through the real sim; the child stopped by its pid on a timeout."""
     out_dir = tmp_path / "set"
     argv = [sys.executable, "-m", "tools.cli", "dolo", "dataset", "-o", str(out_dir), "--maps", "udem1",
-            "--images", "3", "--episode-images", "3", "--hold-out-map", "none", "--no-progress"]
+            "--images", "3", "--episode-images", "3", "--no-progress"]  # one map: nothing held out
     proc = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             start_new_session=True)
     try:

@@ -22,6 +22,13 @@ FRACTIONS = (0.70, 0.15, 0.15)  # train, val, test of each map that is not held 
 DEFAULT_HOLD_OUT = "loop_dyn_duckiebots"
 
 
+def default_hold_out(maps: list[str]) -> Optional[str]:
+    """DEFAULT_HOLD_OUT when the dataset has it; else the last map named, if there are two or more; else none."""
+    if DEFAULT_HOLD_OUT in maps:
+        return DEFAULT_HOLD_OUT
+    return maps[-1] if len(maps) >= 2 else None
+
+
 def _counts(n: int, fractions=FRACTIONS) -> tuple[int, int, int]:
     """Episodes for train, val, test out of n: val and test get one each as soon as there are three,
     so a small dataset still has something to validate and test on."""
