@@ -33,6 +33,7 @@ from tools.process_table import REPO, interpreter
 
 FULL_SET_IMAGES = 3000  # at least this many on the paper's maps: the sheet is copied to docs/
 DOCS_SHEET = REPO / "docs" / "dolo_dataset_contact_sheet.png"
+DOCS_PAGE = REPO / "docs" / "dolo_dataset.md"
 STOP_GRACE_S = 5.0
 
 # Asks the sim's environment (where duckietown-world is installed) which names it resolves; one JSON line back.
@@ -236,6 +237,8 @@ def dataset(argv: Sequence[str], validate: Validate = check_maps, generator: Opt
     total = doc["counts"]["total"]
     if maps == list(plans.PAPER_MAPS) and total["images"] >= FULL_SET_IMAGES:
         shutil.copyfile(out_dir / "contact_sheet.png", DOCS_SHEET)
+        manifest.write_docs(doc, DOCS_PAGE, DOCS_SHEET.name)
+        print(f"copied the contact sheet and the dataset's README to {DOCS_SHEET} and {DOCS_PAGE}")
     print(f"{out_dir}: {total['images']} images, {sum(total['boxes'].values())} boxes, "
           f"{total['empty_images']} empty, in {seconds / 60:.1f} min; see {out_dir / 'README.md'}")
     return 0

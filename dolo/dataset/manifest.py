@@ -144,7 +144,8 @@ GROUP_HEADER = ["episodes", "images", "empty", "duckiebot boxes", "duckie boxes"
                 "domain rand"]
 
 
-def markdown(manifest: dict) -> str:
+def markdown(manifest: dict, sheet: Optional[str] = "contact_sheet.png") -> str:
+    """The README: ``sheet`` is the contact sheet's path relative to it (None: no picture)."""
     counts = manifest["counts"]
     total = counts["total"]
     out = ["# DOLO dataset", "",
@@ -152,7 +153,8 @@ def markdown(manifest: dict) -> str:
            + (f" in {manifest['generation_seconds'] / 60:.1f} min" if manifest.get("generation_seconds") else "")
            + f". {total['images']} images, {sum(total['boxes'].values())} boxes, "
            f"{total['empty_images']} empty frames. Labels sha256 (all, plan order): `{manifest['labels_sha256_all']}`.",
-           "", "## Per map (Table I)", "",
+           "", *([f"![Labelled frames: boxes, class, distance and rotation bins]({sheet})", ""] if sheet else []),
+           "## Per map (Table I)", "",
            _table(["map", *GROUP_HEADER], _group_rows(counts["per_map"])
                   + [["**all**", *[r for r in _group_rows({"all": total})[0][1:]]]]),
            "", f"Held out of training: **{manifest['hold_out_map'] or 'none'}** (all its episodes in `test_map`).",
@@ -194,6 +196,12 @@ def markdown(manifest: dict) -> str:
 
 def _num(v: Optional[float]) -> Optional[str]:
     return None if v is None else f"{v:.2f}"
+
+
+def write_docs(manifest: dict, path: Path, sheet_name: str) -> Path:
+    """The README as a page of the project's docs (beside the copied contact sheet ``sheet_name``)."""
+    path.write_text(markdown(manifest, sheet_name))
+    return path
 
 
 def write(out_dir: Path, manifest: dict) -> tuple[Path, Path]:
