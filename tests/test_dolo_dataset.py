@@ -229,6 +229,21 @@ def test_colour_mask_boxes_agree_on_drawn_frames(synthetic):
     assert colour_masks.iou([0, 0, 10, 10], [5, 0, 15, 10]) == pytest.approx(1 / 3)
 
 
+def test_yolo_export_can_take_the_colour_mask_boxes(synthetic):
+    out_dir, plan = synthetic
+    splits = splitting.make_splits(plan, "loop_dyn_duckiebots")
+    counts = export.export_yolo(out_dir, plan, splits, colour_masks.colour_mask_pairs, "colour masks")
+    assert counts["label_source"] == "colour masks"
+    episode_id = splits["train"][0]
+    label = plans.read_labels(out_dir, episode_id)[1]  # a mixed frame: one blue block, one yellow disc
+    got = dict(export.read_yolo(out_dir / "yolo" / "train" / "labels" / f"{episode_id}_000001.txt", W, H))
+    assert colour_masks.iou(got[0], label["objects"][0]["box"]) > 0.9
+    assert colour_masks.iou(got[1], label["objects"][1]["box"]) > 0.9
+    extra = json.loads((out_dir / "yolo" / "train" / "extra.jsonl").read_text().splitlines()[1])
+    assert [e["distance_m"] for e in extra["boxes"]] == [label["objects"][0]["distance_m"],
+                                                         label["objects"][1]["distance_m"]]
+
+
 @pytest.mark.skipif(not (SAMPLE / "episodes").exists(), reason="the committed sample (tests/data/dolo_sample) is "
                     "not there yet")
 def test_colour_mask_agreement_on_the_committed_sample():
