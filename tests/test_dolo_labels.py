@@ -125,8 +125,8 @@ def test_same_plan_same_labels_and_a_partial_episode_is_redone(first_run, tmp_pa
     assert set(done) == {"udem1-0000", "ETH_small_intersect-0001"}
     for episode in ("udem1-0000", "ETH_small_intersect-0001"):
         assert read_labels(again, episode) == read_labels(out, episode)
-    image = "images/000003.jpg"
-    assert (partial / image).read_bytes() == (out / "episodes" / "udem1-0000" / image).read_bytes()
+        for image in sorted((out / "episodes" / episode / "images").iterdir()):  # the pixels too, lighting included
+            assert (again / "episodes" / episode / "images" / image.name).read_bytes() == image.read_bytes(), image
 
 
 @pytest.mark.sim

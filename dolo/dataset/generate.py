@@ -134,6 +134,7 @@ class Generator:
             shutil.rmtree(out)  # a partial episode from an interrupted run: redo it whole
         (out / "images").mkdir(parents=True)
         sim, sampler, renderer = self.sim_for(ep)
+        _identity_modelview(sim)
         sim.seed(ep.seed)
         sim.reset()  # lighting, colours and the camera of domain randomisation, per episode
         cam = lab.camera_model(sim)
@@ -183,6 +184,18 @@ class Generator:
                 return scene
             scene = sampler.sample(rng, "empty")
         return scene
+
+
+def _identity_modelview(sim) -> None:
+    """Simulator.reset sets its light's position through glLightfv, which OpenGL transforms by the
+    modelview matrix current at that moment: whatever the last render (of any simulator: they share
+    one context) left there. Loading the identity first makes an episode's lighting the same whatever
+    ran before it."""
+    from pyglet import gl
+
+    sim.shadow_window.switch_to()
+    gl.glMatrixMode(gl.GL_MODELVIEW)
+    gl.glLoadIdentity()
 
 
 def _scene_tag(kind: str, objects: list[dict]) -> str:

@@ -99,7 +99,12 @@ class SceneSampler:
         self._bots: dict[tuple[str, int], PlainBot] = {}
         self._duckies: dict[int, object] = {}
         self.camera_forward = simmod.CAMERA_FORWARD_M
-        self.half_hfov = math.atan(sim.camera_width / sim.camera_height * math.tan(math.radians(sim.cam_fov_y) / 2))
+
+    @property
+    def half_hfov(self) -> float:
+        """Half the horizontal field of view now: domain randomisation redraws the camera's at each reset."""
+        sim = self.sim
+        return math.atan(sim.camera_width / sim.camera_height * math.tan(math.radians(sim.cam_fov_y) / 2))
 
     # --- object pools ---------------------------------------------------------------
 
