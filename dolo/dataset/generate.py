@@ -99,8 +99,13 @@ class Generator:
         if key not in self._sims:
             for old in [k for k in self._sims if k[0] != ep.map]:  # one map's simulators alive at a time
                 _close(self._sims.pop(old)[0])
-            sim = simmod.make_simulator(ep.map, width=640, height=480, frame_rate=30, seed=0,
-                                        domain_rand=ep.domain_rand)
+            try:
+                sim = simmod.make_simulator(ep.map, width=640, height=480, frame_rate=30, seed=0,
+                                            domain_rand=ep.domain_rand)
+            except simmod.SimSetupError:
+                raise
+            except Exception as err:  # e.g. a map without drivable tiles: the simulator's reset refuses it
+                raise simmod.SimSetupError(f"map {ep.map} cannot be simulated: {err}") from err
             self._sims[key] = (sim, SceneSampler(sim), IdRenderer(sim))
         return self._sims[key]
 
