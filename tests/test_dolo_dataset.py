@@ -135,6 +135,17 @@ def test_splits_share_no_episode_and_hold_the_map_out():
     train_share = len(splits["train"]) / (len(owner) - len(splits["test_map"]))
     assert 0.6 <= train_share <= 0.8  # 70 % up to whole episodes per map
     assert splits != splitting.make_splits(plan, "loop_dyn_duckiebots", seed=1)
+    for name in ("train", "val", "test"):  # stratified: every split has its share of domain randomisation
+        assert 0.15 <= sum(by_id[i]["domain_rand"] for i in splits[name]) / len(splits[name]) <= 0.35, name
+
+
+def test_splits_cover_every_episode_once_for_any_size():
+    for images in range(1, 40):
+        for share in (0.0, 0.25, 0.6, 0.95, 1.0):
+            plan = plans.make_plan(["udem1", "4way"], images * 2, episode_images=2, domain_rand_share=share)
+            splits = splitting.make_splits(plan, None)
+            ids = [i for name in splitting.SPLITS for i in splits[name]]
+            assert sorted(ids) == sorted(e["id"] for e in plan["episodes"]), (images, share)
 
 
 def test_splits_refuse_a_hold_out_map_outside_the_plan():

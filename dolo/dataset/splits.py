@@ -39,11 +39,34 @@ def _counts(n: int, fractions=FRACTIONS) -> tuple[int, int, int]:
     return n - val - test, val, test
 
 
+def _cut(episodes: list[dict], rng: random.Random) -> tuple[list[str], list[str], list[str]]:
+    """One map's episodes cut into train, val, test (sizes from _counts), the domain-randomised ones spread
+    over the three in proportion (at least one each where there are three or more), the rest shuffled."""
+    train_n, val_n, test_n = _counts(len(episodes))
+    randomised = [e["id"] for e in episodes if e.get("domain_rand")]
+    plain = [e["id"] for e in episodes if not e.get("domain_rand")]
+    rng.shuffle(randomised)
+    rng.shuffle(plain)
+    share = len(randomised) / len(episodes) if episodes else 0.0
+    r_val, r_test = _counts(len(randomised))[1:]
+    # No more randomised episodes in val or test than those splits hold, nor a share far above the map's.
+    r_val, r_test = min(r_val, val_n, max(1, round(share * val_n))), min(r_test, test_n, max(1, round(share * test_n)))
+    r_train = len(randomised) - r_val - r_test
+    p_val = min(max(0, val_n - r_val), len(plain))
+    p_test = min(max(0, test_n - r_test), len(plain) - p_val)
+    # Every episode exactly once, whatever the counts: the plain ones fill val and test, the rest train.
+    val = randomised[r_train:r_train + r_val] + plain[:p_val]
+    test = randomised[r_train + r_val:] + plain[p_val:p_val + p_test]
+    train = randomised[:r_train] + plain[p_val + p_test:]
+    return train, val, test
+
+
 def make_splits(plan: dict, hold_out_map: Optional[str] = DEFAULT_HOLD_OUT, seed: Optional[int] = None) -> dict:
     """{"train": [ids], "val": [...], "test": [...], "test_map": [...]} from the plan's episodes.
 
     Each map's episodes are shuffled by the seed and cut 70/15/15, so every split holds every
-    training map; ``hold_out_map`` (None: no map held out) must be one of the plan's maps."""
+    training map and about the same share of domain-randomised episodes; ``hold_out_map`` (None: no map
+    held out) must be one of the plan's maps."""
     seed = plan["seed"] if seed is None else seed
     maps = plan_maps(plan)
     if hold_out_map is not None and hold_out_map not in maps:
@@ -53,15 +76,14 @@ def make_splits(plan: dict, hold_out_map: Optional[str] = DEFAULT_HOLD_OUT, seed
                         "add maps or pass --hold-out-map none")
     splits: dict[str, list[str]] = {name: [] for name in SPLITS}
     for map_name in maps:
-        ids = [e["id"] for e in plan["episodes"] if e["map"] == map_name]
+        episodes = [e for e in plan["episodes"] if e["map"] == map_name]
         if map_name == hold_out_map:
-            splits["test_map"] += ids
+            splits["test_map"] += [e["id"] for e in episodes]
             continue
-        random.Random(episode_seed(seed, map_name, -2)).shuffle(ids)
-        train, val, _ = _counts(len(ids))
-        splits["train"] += ids[:train]
-        splits["val"] += ids[train:train + val]
-        splits["test"] += ids[train + val:]
+        train, val, test = _cut(episodes, random.Random(episode_seed(seed, map_name, -2)))
+        splits["train"] += train
+        splits["val"] += val
+        splits["test"] += test
     order = {e["id"]: i for i, e in enumerate(plan["episodes"])}
     return {name: sorted(ids, key=order.__getitem__) for name, ids in splits.items()}
 
