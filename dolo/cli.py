@@ -68,7 +68,8 @@ def check_maps(maps: Sequence[str]) -> None:
                         + result.stderr.strip()[-1500:])
     errors = [entry["error"] for entry in json.loads(lines[-1]).values() if "error" in entry]
     if errors:
-        raise UserError("\n".join(errors))
+        # The sim's message also offers a map YAML path, which the sim takes but a dataset does not.
+        raise UserError("\n".join(e.replace(", or pass a path to a map YAML", "") for e in errors))
 
 
 def run_generator(out_dir: Path, plan: dict, log_path: Path, progress: bool = True,
