@@ -1,0 +1,194 @@
+"""DOLO training maths: the ordinal heads, the label-keeping flip and letterbox, the loss (CPU, a few seconds)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from dolo.train import augment
+from dolo.train.loss import ANCHORS, STRIDES, DoloLoss, LossWeights, bbox_ciou, labels_to_targets
+from dolo.train.ordinal import CrossEntropyHead, CumulativeLinkHead, make_head
+from shared import bins
+
+
+def _set_params(head: CumulativeLinkHead, theta1: float, deltas) -> None:
+    with torch.no_grad():
+        head.theta1.fill_(theta1)
+        head.deltas.copy_(torch.as_tensor(deltas, dtype=torch.float32))
+
+
+ADVERSARIAL = [(0.0, [-100.0, -100.0, -100.0]), (50.0, [80.0, -80.0, 0.0]), (-30.0, [-1e4, 1e4, -1e4]),
+               (1e3, [0.0, 0.0, 0.0]), (0.0, [-20.0, 20.0, -20.0])]
+
+
+@pytest.mark.parametrize("theta1,deltas", ADVERSARIAL)
+def test_clm_cutpoints_ordered_and_probs_sum_to_one_adversarial(theta1, deltas):
+    head = CumulativeLinkHead()
+    _set_params(head, theta1, deltas)
+    theta = head.cutpoints()
+    assert torch.all(theta[1:] > theta[:-1]), theta
+    f = torch.cat([torch.linspace(-1e4, 1e4, 101), torch.tensor([theta1, -1e30, 1e30])])[:, None]
+    p = head.probs(f)
+    assert torch.all(p >= 0)
+    assert torch.allclose(p.sum(-1), torch.ones(len(f)), atol=1e-5)
+
+
+def test_clm_random_parameters():
+    gen = torch.Generator().manual_seed(0)
+    head = CumulativeLinkHead()
+    for _ in range(200):
+        _set_params(head, float(torch.randn(1, generator=gen) * 10), torch.randn(3, generator=gen) * 10)
+        theta = head.cutpoints()
+        assert torch.all(theta[1:] > theta[:-1])
+        p = head.probs(torch.randn(32, 1, generator=gen) * 20)
+        assert torch.all(p >= 0) and torch.allclose(p.sum(-1), torch.ones(32), atol=1e-5)
+
+
+def test_clm_matches_formula_by_hand():
+    head = CumulativeLinkHead()
+    _set_params(head, -0.7, [0.3, -1.0, 2.0])
+    sp = lambda x: math.log1p(math.exp(x))  # noqa: E731
+    theta = [-0.7]
+    for d in (0.3, -1.0, 2.0):
+        theta.append(theta[-1] + sp(d) + 1e-3)
+    assert torch.allclose(head.cutpoints(), torch.tensor(theta), atol=1e-6)
+    sig = lambda x: 1 / (1 + math.exp(-x))  # noqa: E731
+    for f in (-3.0, -0.5, 0.0, 0.4, 2.5):
+        cdf = [0.0] + [sig(t - f) for t in theta] + [1.0]
+        expected = [cdf[k + 1] - cdf[k] for k in range(5)]
+        got = head.probs(torch.tensor([[f]]))[0]
+        assert torch.allclose(got, torch.tensor(expected), atol=1e-6)
+        nll = head.nll(torch.full((5, 1), f), torch.arange(5))
+        assert torch.allclose(nll, -torch.log(torch.tensor(expected)), atol=1e-5)
+
+
+@pytest.mark.parametrize("kind", ["ce", "clm"])
+def test_ordinal_losses_finite_with_gradients(kind):
+    head = make_head(kind)
+    raw = (torch.randn(16, head.in_channels) * 50).requires_grad_()
+    target = torch.arange(16) % 5
+    loss = head.nll(raw, target).mean()
+    assert torch.isfinite(loss)
+    loss.backward()
+    assert raw.grad is not None and torch.isfinite(raw.grad).all() and raw.grad.abs().sum() > 0
+    if kind == "clm":
+        assert head.theta1.grad is not None and torch.isfinite(head.deltas.grad).all()
+    assert isinstance(make_head("cll"), CumulativeLinkHead) and isinstance(make_head("ce"), CrossEntropyHead)
+
+
+def _labels(n=6, seed=1):
+    rng = np.random.default_rng(seed)
+    yaw = rng.uniform(-math.pi, math.pi, n)
+    yaw[:3] = [0.05, -0.3, 2.9][:n]
+    dist = rng.uniform(0.1, 1.5, n)
+    return np.stack([rng.integers(0, 2, n), rng.uniform(0.1, 0.9, n), rng.uniform(0.1, 0.9, n),
+                     rng.uniform(0.05, 0.3, n), rng.uniform(0.05, 0.3, n),
+                     [bins.distance_bin(d) for d in dist], [bins.rotation_bin(y) for y in yaw], dist,
+                     rng.uniform(-0.6, 0.6, n), yaw], 1)
+
+
+def test_flip_keeps_labels_consistent():
+    image = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    labels = _labels()
+    labels = np.vstack([labels, [1, 0.5, 0.5, 0.1, 0.1, -1, -1, np.nan, np.nan, np.nan]])
+    fimg, flab = augment.hflip(image, labels)
+    c = augment.COL
+    assert np.array_equal(fimg[:, 0], image[:, -1])
+    assert np.allclose(flab[:, c["cx"]], 1 - labels[:, c["cx"]])
+    for name in ("class", "cy", "w", "h", "distance_bin", "distance_m"):
+        assert np.array_equal(flab[:, c[name]], labels[:, c[name]], equal_nan=True)
+    assert np.array_equal(flab[:, c["yaw_rad"]], -labels[:, c["yaw_rad"]], equal_nan=True)
+    assert np.array_equal(flab[:, c["bearing_rad"]], -labels[:, c["bearing_rad"]], equal_nan=True)
+    for row in flab:
+        assert row[c["rotation_bin"]] == bins.rotation_bin(row[c["yaw_rad"]])
+    img2, lab2 = augment.hflip(fimg, flab)
+    # 1 - (1 - cx) can differ from cx in the last bit; everything else comes back exactly
+    assert np.array_equal(img2, image) and np.allclose(lab2, labels, rtol=0, atol=1e-12, equal_nan=True)
+
+
+def test_letterbox_maps_boxes_and_back():
+    image = np.zeros((480, 640, 3), dtype=np.uint8)
+    image[100:200, 300:400] = 255  # a white box: x0 300, y0 100, x1 400, y1 200
+    label = np.array([[0, 350 / 640, 150 / 480, 100 / 640, 100 / 480, 2, 2, 0.5, 0.0, 0.0]])
+    out, lab = augment.letterbox(image, label, (256, 320))  # scale 0.5, 8 rows of padding top and bottom
+    assert out.shape == (256, 320, 3) and np.allclose(lab[0, 1:5] * [320, 256, 320, 256], [175, 83, 50, 50])
+    assert np.array_equal(lab[:, [0, 5, 6, 7, 8, 9]], label[:, [0, 5, 6, 7, 8, 9]])
+    out, lab = augment.letterbox(image, label, (320, 320))  # pads 40 px top and bottom
+    cx, cy, w, h = lab[0, 1:5] * 320
+    x0, y0, x1, y1 = int(round(cx - w / 2)), int(round(cy - h / 2)), int(round(cx + w / 2)), int(round(cy + h / 2))
+    assert out[y0 + 2:y1 - 2, x0 + 2:x1 - 2].min() == 255 and out[:38].max() == augment.PAD_VALUE
+    assert out[y0 - 3, cx.astype(int)].max() < 255
+    back = augment.unletterbox_xyxy(np.array([[x0, y0, x1, y1]]), (480, 640), (320, 320))
+    assert np.allclose(back, [[300, 100, 400, 200]], atol=1)
+
+
+def test_ciou_identity_and_disjoint():
+    a = torch.tensor([[5.0, 5.0, 2.0, 4.0]])
+    assert torch.allclose(bbox_ciou(a, a), torch.ones(1), atol=1e-5)
+    assert bbox_ciou(a, torch.tensor([[50.0, 50.0, 2.0, 4.0]])) < 0
+
+
+def _outputs(batch, head, gen, hw=(64, 96)):
+    loss = DoloLoss(head=head)
+    return loss, [torch.randn(batch, 3, hw[0] // s, hw[1] // s, loss.num_outputs, generator=gen) for s in STRIDES]
+
+
+@pytest.mark.parametrize("head", ["ce", "clm"])
+def test_loss_finite_and_sgd_lowers_it(head):
+    torch.manual_seed(0)
+    gen = torch.Generator().manual_seed(0)
+    crit, preds = _outputs(2, head, gen)
+    labels = [_labels(3, seed=2), _labels(2, seed=3)]
+    labels[1][0, 5:10] = [-1, -1, np.nan, np.nan, np.nan]  # unknown bins, distance and yaw: skipped
+    targets = labels_to_targets(labels)
+    assert targets.shape == (5, 11)
+    preds = [p.clone().requires_grad_() for p in preds]
+    params = preds + list(crit.parameters())
+    # A large step: the objectness term is a mean over every cell, so each free element's gradient is tiny.
+    opt = torch.optim.SGD(params, lr=50.0)
+    total, terms = crit(preds, targets)
+    first = float(total.detach())
+    assert math.isfinite(first) and set(terms) == {"box", "obj", "cls", "dist", "rot", "dist_m", "yaw"}
+    assert all(math.isfinite(v) for v in terms.values()) and terms["box"] > 0
+    for _ in range(30):
+        opt.zero_grad()
+        total, _ = crit(preds, targets)
+        total.backward()
+        opt.step()
+    assert float(total.detach()) < 0.7 * first, (first, float(total.detach()))
+    if head == "clm":
+        theta = crit.dist_head.cutpoints()
+        assert torch.all(theta[1:] > theta[:-1])
+
+
+def test_loss_with_tiny_head_and_no_targets():
+    """A stand-in conv head learns: the loss falls in a few SGD steps; an empty batch is finite too."""
+    torch.manual_seed(0)
+    crit = DoloLoss(head="ce", weights=LossWeights.for_head("ce"))
+    image = torch.randn(2, 3, 64, 96)
+    convs = torch.nn.ModuleList(torch.nn.Conv2d(3, 3 * crit.num_outputs, 1) for _ in STRIDES)
+
+    def forward():
+        outs = []
+        for conv, s in zip(convs, STRIDES):
+            y = conv(torch.nn.functional.avg_pool2d(image, s))
+            b, _, h, w = y.shape
+            outs.append(y.view(b, 3, crit.num_outputs, h, w).permute(0, 1, 3, 4, 2).contiguous())
+        return outs
+
+    targets = labels_to_targets([_labels(3, seed=4), _labels(1, seed=5)])
+    opt = torch.optim.SGD(convs.parameters(), lr=1.0)
+    first = None
+    for _ in range(15):
+        opt.zero_grad()
+        total, _ = crit(forward(), targets)
+        first = float(total.detach()) if first is None else first
+        total.backward()
+        opt.step()
+    assert float(total.detach()) < first
+    empty, terms = crit(forward(), labels_to_targets([np.zeros((0, 10)), np.zeros((0, 10))]))
+    assert math.isfinite(float(empty.detach())) and terms["box"] == 0 and terms["obj"] > 0
+    assert LossWeights.for_head("cll").dist == 0.001 and len(ANCHORS) == 3
