@@ -19,7 +19,8 @@ def test_shapes_train_and_eval(ordinal, no):
     m = build_model("n", ordinal=ordinal)
     assert m.cfg.no == no
     x = torch.rand(2, 3, H, W)
-    raw = m.train()(x)
+    with torch.no_grad():  # shapes only: no autograd graph, which is most of the cost on 2 shared cores
+        raw = m.train()(x)
     assert [tuple(t.shape) for t in raw] == [(2, 3, H // s, W // s, no) for s in (8, 16, 32)]
     with torch.no_grad():
         dec, raw_eval = m.eval()(x)
@@ -36,6 +37,11 @@ def test_layout_matches_agreed_order():
     ]
     lay = DoloConfig(ordinal="clm").layout()
     assert (lay["dist"].start, lay["rot"].start, lay["yaw"].stop) == (7, 8, 12)
+
+
+def test_presets_scale_the_model():
+    sizes = [sum(p.numel() for p in build_model(k).parameters()) for k in ("t", "n", "s")]
+    assert sizes == sorted(sizes)
 
 
 def test_param_count_n_is_yolov5n_like():
@@ -94,7 +100,7 @@ def test_obj_prior_bias():
 @pytest.mark.parametrize("ordinal", ["ce", "clm"])
 def test_gradients_reach_every_parameter(ordinal):
     m = build_model("n", ordinal=ordinal).train()
-    raw = m(torch.rand(2, 3, H, W))
+    raw = m(torch.rand(2, 3, 64, 96))  # a small input: whether gradients reach a weight does not depend on size
     sum(t.square().mean() for t in raw).backward()
     missing = [n for n, p in m.named_parameters() if p.grad is None or not torch.any(p.grad != 0)]
     assert not missing
@@ -118,4 +124,8 @@ def test_onnx_parity(tmp_path):
     sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
     got = sess.run(None, {"images": x.numpy()})[0]
     assert got.shape == want.shape
-    assert abs(got - want).max() < 1e-4
+    # Scores and the raw ordinal/distance/yaw channels: within 1e-4 absolute. Box channels are in input
+    # pixels (up to ~400), where one float32 ulp is ~3e-5, so they are held to 1e-5 relative instead.
+    assert abs(got[..., 4:] - want[..., 4:]).max() < 1e-4
+    np = pytest.importorskip("numpy")
+    np.testing.assert_allclose(got[..., :4], want[..., :4], rtol=1e-5, atol=1e-4)

@@ -12,8 +12,11 @@ DEFAULT_ANCHORS: tuple[tuple[tuple[float, float], ...], ...] = (
     ((116, 90), (156, 198), (373, 326)),
 )
 
-# (width multiplier, depth multiplier), as YOLOv5's model sizes.
+# (width multiplier, depth multiplier), as YOLOv5's model sizes, plus "t", narrower than n: at 256x320 the
+# ONNX model alone measured ~12 ms (n) and ~8 ms (t) p50 on 1 onnxruntime thread here, against a 10 ms
+# budget for preprocess + model + decode + NMS.
 PRESETS: dict[str, tuple[float, float]] = {
+    "t": (0.1875, 0.33),
     "n": (0.25, 0.33),
     "s": (0.50, 0.33),
     "m": (0.75, 0.67),
