@@ -129,3 +129,29 @@ def test_onnx_parity(tmp_path):
     assert abs(got[..., 4:] - want[..., 4:]).max() < 1e-4
     np = pytest.importorskip("numpy")
     np.testing.assert_allclose(got[..., :4], want[..., :4], rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("ordinal", ["ce", "clm"])
+def test_model_and_loss_fit_one_batch(ordinal):
+    """The model's raw outputs feed dolo.train.loss as agreed, and a few steps on one batch lower the loss."""
+    loss_mod = pytest.importorskip("dolo.train.loss")
+    m = build_model("n", ordinal=ordinal, input_hw=(64, 96)).train()
+    crit = loss_mod.DoloLoss(num_classes=m.cfg.nc, head=ordinal)
+    assert crit.num_outputs == m.cfg.no
+    # [image, class, cx, cy, w, h (normalised), distance_bin, rotation_bin, distance_m, yaw_sin, yaw_cos]
+    targets = torch.tensor([
+        [0, 0, 0.40, 0.50, 0.30, 0.25, 2, 1, 0.6, 0.0, 1.0],
+        [0, 1, 0.75, 0.70, 0.10, 0.12, 0, 4, 0.3, 0.5, 0.866],
+        [1, 0, 0.20, 0.30, 0.25, 0.20, 4, 2, 1.5, -0.5, 0.866],
+    ])
+    x = torch.rand(2, 3, 64, 96)
+    opt = torch.optim.Adam(list(m.parameters()) + list(crit.parameters()), lr=3e-3)
+    losses = []
+    for _ in range(8):
+        total, _terms = crit(m(x), targets)
+        opt.zero_grad()
+        total.backward()
+        opt.step()
+        losses.append(total.item())
+    print(ordinal, ["%.3f" % v for v in losses])
+    assert losses[-1] < 0.85 * losses[0], losses  # clm starts lower (weights 0.001 on its ordinal terms)
