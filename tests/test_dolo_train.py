@@ -14,6 +14,15 @@ from dolo.train.ordinal import CrossEntropyHead, CumulativeLinkHead, make_head
 from shared import bins
 
 
+@pytest.fixture(autouse=True)
+def _one_thread():
+    """One torch thread: the tensors here are tiny, and on a shared 2-core machine more threads only contend."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 def _set_params(head: CumulativeLinkHead, theta1: float, deltas) -> None:
     with torch.no_grad():
         head.theta1.fill_(theta1)
@@ -153,7 +162,7 @@ def test_loss_finite_and_sgd_lowers_it(head):
     first = float(total.detach())
     assert math.isfinite(first) and set(terms) == {"box", "obj", "cls", "dist", "rot", "dist_m", "yaw"}
     assert all(math.isfinite(v) for v in terms.values()) and terms["box"] > 0
-    for _ in range(30):
+    for _ in range(25):
         opt.zero_grad()
         total, _ = crit(preds, targets)
         total.backward()
@@ -182,7 +191,7 @@ def test_loss_with_tiny_head_and_no_targets():
     targets = labels_to_targets([_labels(3, seed=4), _labels(1, seed=5)])
     opt = torch.optim.SGD(convs.parameters(), lr=1.0)
     first = None
-    for _ in range(15):
+    for _ in range(25):
         opt.zero_grad()
         total, _ = crit(forward(), targets)
         first = float(total.detach()) if first is None else first
@@ -192,3 +201,29 @@ def test_loss_with_tiny_head_and_no_targets():
     empty, terms = crit(forward(), labels_to_targets([np.zeros((0, 10)), np.zeros((0, 10))]))
     assert math.isfinite(float(empty.detach())) and terms["box"] == 0 and terms["obj"] > 0
     assert LossWeights.for_head("cll").dist == 0.001 and len(ANCHORS) == 3
+
+
+@pytest.mark.parametrize("head", ["ce", "clm"])
+def test_loss_drives_the_real_model(head):
+    """The other half's model (dolo.model) and this loss agree on the layout; a few steps lower the loss."""
+    model_mod = pytest.importorskip("dolo.model")
+    torch.manual_seed(0)
+    model = model_mod.build_model("t", ordinal=head).train()
+    crit = DoloLoss.for_model_config(model.cfg)
+    assert crit.num_outputs == model.cfg.no
+    image = torch.rand(2, 3, 64, 96)
+    targets = labels_to_targets([_labels(3, seed=6), _labels(2, seed=7)])
+    opt = torch.optim.Adam(list(model.parameters()) + list(crit.parameters()), lr=3e-3)
+    losses = []
+    for _ in range(5):
+        opt.zero_grad()
+        total, _ = crit(model(image), targets)
+        total.backward()
+        opt.step()
+        losses.append(float(total.detach()))
+    assert all(math.isfinite(v) for v in losses) and losses[-1] < losses[0], losses
+    model.eval()
+    with torch.no_grad():
+        decoded, _ = model(image)
+    dist_p, rot_p = crit.ordinal_probs(decoded)
+    assert dist_p.shape == decoded.shape[:2] + (5,) and torch.allclose(rot_p.sum(-1), torch.ones(1), atol=1e-5)

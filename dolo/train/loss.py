@@ -117,6 +117,17 @@ class DoloLoss(nn.Module):
         self.c_yaw = slice(self.c_dist_m + 1, self.c_dist_m + 3)
         self.num_outputs = self.c_yaw.stop
 
+    @classmethod
+    def for_model_config(cls, cfg, weights: Optional[LossWeights] = None) -> "DoloLoss":
+        """The loss matching a model's config (anything with nc, ordinal, anchors, strides: DoloConfig)."""
+        return cls(num_classes=cfg.nc, head=cfg.ordinal, weights=weights or LossWeights.for_head(cfg.ordinal),
+                   anchors=cfg.anchors, strides=cfg.strides)
+
+    def ordinal_probs(self, out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Distance and rotation bin probabilities, each (..., 5), from head outputs (..., O), raw or decoded
+        (the model's decoding leaves these channels raw)."""
+        return self.dist_head.probs(out[..., self.c_dist]), self.rot_head.probs(out[..., self.c_rot])
+
     def build_targets(self, preds: Sequence[torch.Tensor], targets: torch.Tensor):
         """Per scale: (image, anchor, gy, gx) indices, box (offset in cell, wh in cells), the matched
         target rows and anchor sizes in cells. YOLOv5's assignment (see the module docstring)."""
