@@ -109,7 +109,8 @@ class Detect(nn.Module):
         x, y = (sigmoid(tx, ty) * 2 - 0.5 + (col, row)) * stride      box centre, input pixels
         w, h = (sigmoid(tw, th) * 2) ** 2 * anchor                    box size, input pixels (0..4x anchor)
         obj, cls = sigmoid(.)
-        dist, rot, dist_m, yaw_sin, yaw_cos: raw (their meaning belongs to the ordinal heads and the loss).
+        dist, rot, dist_m, yaw_sin, yaw_cos: raw; their meaning is the loss's (dolo.train.loss): the ordinal
+        heads' logits or latent f, dist_m in log metres (distance = exp), yaw = atan2(yaw_sin, yaw_cos).
     """
 
     def __init__(self, cfg: DoloConfig, in_channels):
