@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from dolo.dataset import export
 from dolo.train import augment
+from dolo.train import labels as labels_mod
 from dolo.train.loss import ANCHORS, STRIDES, DoloLoss, LossWeights, bbox_ciou, labels_to_targets
 from dolo.train.ordinal import CrossEntropyHead, CumulativeLinkHead, make_head
 from shared import bins
@@ -227,3 +232,28 @@ def test_loss_drives_the_real_model(head):
         decoded, _ = model(image)
     dist_p, rot_p = crit.ordinal_probs(decoded)
     assert dist_p.shape == decoded.shape[:2] + (5,) and torch.allclose(rot_p.sum(-1), torch.ones(1), atol=1e-5)
+
+
+SAMPLE = Path(__file__).parent / "data" / "dolo_sample"
+
+
+@pytest.mark.skipif(not (SAMPLE / "plan.json").exists(), reason="the committed sample is not there")
+def test_flip_and_letterbox_on_the_exported_sample(tmp_path):
+    """Export the committed sample (into a copy), read it back as rows, flip and letterbox real frames."""
+    shutil.copytree(SAMPLE, tmp_path / "sample")
+    plan = json.loads((tmp_path / "sample" / "plan.json").read_text())
+    export.export_yolo(tmp_path / "sample", plan, {"train": [e["id"] for e in plan["episodes"]]})
+    items = labels_mod.read_split(tmp_path / "sample" / "yolo" / "train")
+    assert len(items) == sum(e["images"] for e in plan["episodes"]) and sum(len(r) for _, r in items) > 0
+    c = augment.COL
+    for image_path, rows in items[::4]:
+        for row in rows:  # the labels' bins are shared/bins.py's, so the flip's rule applies to them
+            assert row[c["rotation_bin"]] == bins.rotation_bin(row[c["yaw_rad"]])
+        img, lab = labels_mod.prepare(image_path, rows, (256, 320), flip=True)
+        assert img.shape == (256, 320, 3)
+        _, plain = labels_mod.prepare(image_path, rows, (256, 320))
+        assert np.allclose(lab[:, c["cx"]], 1 - plain[:, c["cx"]])
+        for row in lab:
+            assert row[c["rotation_bin"]] == bins.rotation_bin(row[c["yaw_rad"]])
+    targets = labels_to_targets([r for _, r in items[:4]])
+    assert targets.shape[1] == 11 and torch.isfinite(targets[:, 2:6]).all()
