@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from dolo.dataset import export
-from dolo.train import augment
+from dolo.train import augment, decode_np
 from dolo.train import labels as labels_mod
 from dolo.train.loss import ANCHORS, STRIDES, DoloLoss, LossWeights, bbox_ciou, labels_to_targets
 from dolo.train.ordinal import CrossEntropyHead, CumulativeLinkHead, make_head
@@ -257,3 +257,20 @@ def test_flip_and_letterbox_on_the_exported_sample(tmp_path):
             assert row[c["rotation_bin"]] == bins.rotation_bin(row[c["yaw_rad"]])
     targets = labels_to_targets([r for _, r in items[:4]])
     assert targets.shape[1] == 11 and torch.isfinite(targets[:, 2:6]).all()
+
+
+def test_numpy_decoding_matches_torch_heads():
+    gen = torch.Generator().manual_seed(3)
+    crit = DoloLoss(head="clm")
+    _set_params(crit.dist_head, 0.4, [0.5, -2.0, 1.0])
+    f = torch.randn(7, 1, generator=gen) * 4
+    meta = crit.export_meta()
+    assert meta["ordinal"] == "clm" and len(meta["distance_cutpoints"]) == 4
+    assert np.allclose(decode_np.clm_probs(f.numpy(), meta["distance_cutpoints"]),
+                       crit.dist_head.probs(f).detach().numpy(), atol=1e-6)
+    logits = torch.randn(7, 5, generator=gen) * 10
+    assert np.allclose(decode_np.ce_probs(logits.numpy()), CrossEntropyHead().probs(logits).numpy(), atol=1e-6)
+    assert DoloLoss(head="ce").export_meta() == {"ordinal": "ce"}
+    yaw = np.array([0.3, -2.9, 3.1])
+    assert np.allclose(decode_np.yaw_rad(np.stack([np.sin(yaw), np.cos(yaw)], -1) * 2.5), yaw)
+    assert np.allclose(decode_np.distance_m(np.log([0.3, 1.2])), [0.3, 1.2])

@@ -20,7 +20,8 @@ Assignment (YOLOv5's): a box goes to every anchor whose shape ratio to it is wit
 sides, in its centre cell and the two neighbouring cells nearest the centre, on each scale.
 Objectness targets are the CIoU of the prediction (detached, floored at 0), objectness losses are
 balanced 4.0 / 1.0 / 0.4 over P3 / P4 / P5. Each term is a mean (no multiplication by the batch
-size as YOLOv5 does), so the weights are Table II's as they are.
+size as YOLOv5 does, and no rescaling of the objectness gain by image size or of the class gain by
+the number of classes), so the weights are Table II's as they are.
 
 The cumulative link heads' cutpoints are parameters of this module's ``dist_head``/``rot_head``:
 give the optimiser ``loss.parameters()`` too (or pass heads the model owns).
@@ -56,7 +57,12 @@ class LossWeights:
     dist_m and yaw default to 0.05, the box term's weight: like the box they are regressions on a
     matched detection with per-box errors of order 0.1 (log-distance; sin/cos), so the same weight
     gives them a comparable pull, and they stay well under the objectness term, which decides
-    whether anything is detected at all. The planner needs them (the bins are too coarse to steer by)."""
+    whether anything is detected at all. The planner needs them (the bins are too coarse to steer by).
+
+    Caution on the CLL row: both ordinal losses are negative log-likelihoods of the same size, so
+    Table II's 0.001 gives the cumulative link heads 100 times less pull than CE's 0.1. The defaults
+    reproduce the paper; a fair CE-vs-CLM comparison should also run CLM at 0.1 (``for_head("clm",
+    dist=0.1, rot=0.1)``)."""
     box: float = 0.05
     obj: float = 0.16
     cls: float = 0.025
@@ -127,6 +133,14 @@ class DoloLoss(nn.Module):
         """Distance and rotation bin probabilities, each (..., 5), from head outputs (..., O), raw or decoded
         (the model's decoding leaves these channels raw)."""
         return self.dist_head.probs(out[..., self.c_dist]), self.rot_head.probs(out[..., self.c_rot])
+
+    def export_meta(self) -> dict:
+        """What decoding needs beyond the graph: the ordinal head kind and, for CLM, the trained cutpoints."""
+        meta = {"ordinal": self.dist_head.kind}
+        if self.dist_head.kind == "clm":
+            meta["distance_cutpoints"] = [float(v) for v in self.dist_head.cutpoints().detach()]
+            meta["rotation_cutpoints"] = [float(v) for v in self.rot_head.cutpoints().detach()]
+        return meta
 
     def build_targets(self, preds: Sequence[torch.Tensor], targets: torch.Tensor):
         """Per scale: (image, anchor, gy, gx) indices, box (offset in cell, wh in cells), the matched
