@@ -274,3 +274,18 @@ def test_numpy_decoding_matches_torch_heads():
     yaw = np.array([0.3, -2.9, 3.1])
     assert np.allclose(decode_np.yaw_rad(np.stack([np.sin(yaw), np.cos(yaw)], -1) * 2.5), yaw)
     assert np.allclose(decode_np.distance_m(np.log([0.3, 1.2])), [0.3, 1.2])
+
+
+def test_assignment_centre_cell_and_two_nearest_neighbours():
+    """A box centred at cell (6.3, 4.7) of P3 goes to its cell, the left one and the lower one, on every
+    anchor whose shape is within 4x; P5's anchors (116x90 and up) are over 4x wider than it: none takes it."""
+    crit = DoloLoss(head="ce")
+    preds = [torch.zeros(1, 3, 64 // s, 96 // s, crit.num_outputs) for s in STRIDES]
+    cx, cy = 6.3 * 8 / 96, 4.7 * 8 / 64
+    targets = torch.tensor([[0, 0, cx, cy, 16 / 96, 30 / 64, 2, 2, 0.5, 0.0, 1.0]])
+    (b, a, gj, gi), tbox, _, anch = crit.build_targets(preds, targets)[0]
+    cells = {(int(i), int(j)) for i, j in zip(gi, gj)}
+    assert cells == {(6, 4), (5, 4), (6, 5)} and set(a.tolist()) == {0, 1, 2} and len(b) == 9
+    assert torch.all((tbox[:, :2] > -0.5) & (tbox[:, :2] < 1.5))  # offsets inside what 2*sigmoid-0.5 reaches
+    a5 = crit.build_targets(preds, targets)[2][0][1]
+    assert a5.numel() == 0
