@@ -289,3 +289,14 @@ def test_assignment_centre_cell_and_two_nearest_neighbours():
     assert torch.all((tbox[:, :2] > -0.5) & (tbox[:, :2] < 1.5))  # offsets inside what 2*sigmoid-0.5 reaches
     a5 = crit.build_targets(preds, targets)[2][0][1]
     assert a5.numel() == 0
+
+
+def test_flip_moves_the_pixels_with_the_box():
+    image = np.zeros((48, 64, 3), dtype=np.uint8)
+    image[10:20, 5:15] = 255  # pixels 5..14: the box [5, 15) x [10, 20)
+    label = np.array([[0, 10 / 64, 15 / 48, 10 / 64, 10 / 48, 1, 0, 0.4, 0.2, 0.6]])
+    fimg, flab = augment.hflip(image, label)
+    cx, w = flab[0, 1] * 64, flab[0, 3] * 64
+    x0, x1 = int(round(cx - w / 2)), int(round(cx + w / 2))
+    assert (x0, x1) == (49, 59) and fimg[10:20, x0:x1].min() == 255 and fimg[10:20].sum() == image[10:20].sum()
+    assert flab[0, augment.COL["rotation_bin"]] == 4 and flab[0, augment.COL["distance_bin"]] == 1
