@@ -138,3 +138,14 @@ def test_missing_or_empty_split_names_the_path(exported, tmp_path):
     (empty / "extra.jsonl").write_text("")
     with pytest.raises(ValueError, match=re.escape(str(empty)) + ".*empty"):
         data.make_loader(tmp_path, "train", batch_size=2)
+
+
+def test_worker_processes_give_the_same_epoch(exported):
+    """Flips and order come from (seed, epoch, index), not from process state: two workers match none."""
+    batches = []
+    for workers in (0, 2):
+        loader = data.make_loader(exported, "train", batch_size=4, input_hw=HW, seed=5, workers=workers)
+        loader.set_epoch(3)
+        batches.append(list(loader))
+    for (img0, t0), (img2, t2) in zip(*batches):
+        assert torch.equal(img0, img2) and torch.equal(t0, t2)
