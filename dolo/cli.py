@@ -1,4 +1,4 @@
-"""`duckiefollow dolo SUBCOMMAND`: the DOLO learned tracker's tools (dataset now; train, eval, export next).
+"""`duckiefollow dolo SUBCOMMAND`: the DOLO learned tracker's tools (dataset, train; eval, export next).
 
     duckiefollow dolo dataset -o runs/dolo --images 3000 --seed 0
 
@@ -245,7 +245,56 @@ def dataset(argv: Sequence[str], validate: Validate = check_maps, generator: Opt
     return 0
 
 
-SUBCOMMANDS = {"dataset": (dataset, "render and label the DOLO dataset in the sim")}
+def _input_hw(text: str) -> tuple[int, int]:
+    try:
+        h, w = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--input takes HxW, e.g. 256x320, not {text!r}")
+    return h, w
+
+
+def train(argv: Sequence[str]) -> int:
+    """The `train` subcommand: train DOLO on an exported dataset into OUT (last.pt, metrics.jsonl)."""
+    from dolo.train import trainer  # torch loads only for this subcommand
+
+    parser = argparse.ArgumentParser(prog="duckiefollow dolo train",
+                                     description="train DOLO; rerunning the same command continues from OUT/last.pt")
+    parser.add_argument("--data", required=True, help="dataset folder (with yolo/train, optionally yolo/val)")
+    parser.add_argument("--out", required=True, help="run folder, e.g. runs/dolo_train/NAME")
+    parser.add_argument("--size", choices=("t", "n", "s"), default="n")
+    parser.add_argument("--ordinal", choices=("ce", "clm"), default="ce")
+    parser.add_argument("--epochs", type=int, default=50)
+    parser.add_argument("--batch", type=int, default=16)
+    parser.add_argument("--lr", type=float, default=1e-3, help="AdamW base rate (default %(default)s)")
+    parser.add_argument("--input", type=_input_hw, default=(256, 320), help="HxW (default 256x320)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--init", default=None, help="checkpoint to initialise the weights from")
+    parser.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone")
+    parser.add_argument("--boxes-only", action="store_true", help="zero the ordinal and continuous loss terms")
+    parser.add_argument("--workers", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=2, help="torch threads (default %(default)s)")
+    parser.add_argument("--resume", action="store_true", help="require OUT/last.pt and continue from it")
+    parser.add_argument("--no-progress", action="store_true")
+    a = parser.parse_args(argv)
+    args = trainer.TrainArgs(data=a.data, out=a.out, size=a.size, ordinal=a.ordinal, epochs=a.epochs, batch=a.batch,
+                             lr=a.lr, input_hw=a.input, seed=a.seed, init=a.init, freeze_backbone=a.freeze_backbone,
+                             boxes_only=a.boxes_only, workers=a.workers, threads=a.threads, resume=a.resume,
+                             progress=not a.no_progress)
+    try:
+        trainer.train(args)
+    except (trainer.TrainError, ValueError) as err:
+        print(f"duckiefollow dolo train: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; rerun the same command to continue from {Path(a.out) / trainer.CHECKPOINT}",
+              file=sys.stderr)
+        return 130
+    print(f"{a.out}: {trainer.CHECKPOINT} and {trainer.METRICS} written")
+    return 0
+
+
+SUBCOMMANDS = {"dataset": (dataset, "render and label the DOLO dataset in the sim"),
+               "train": (train, "train the DOLO model on an exported dataset")}
 
 
 def main(argv: list[str] | None = None) -> int:
