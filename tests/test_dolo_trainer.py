@@ -147,3 +147,11 @@ def test_cli_end_to_end(exported, tmp_path):
     bad_cmd = [str(tmp_path / "missing") if part == str(exported) else part for part in cmd]
     bad = subprocess.run(bad_cmd, cwd=REPO, capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and str(tmp_path / "missing") in bad.stderr
+
+
+def test_init_from_another_config_names_the_field(exported, tmp_path, two_epochs):
+    full_out, _ = two_epochs
+    with pytest.raises(trainer.TrainError, match="width"):
+        trainer.train(_args(exported, tmp_path / "n", size="n", epochs=1, init=str(full_out / trainer.CHECKPOINT)))
+    with pytest.raises(trainer.TrainError, match="does not exist"):
+        trainer.train(_args(exported, tmp_path / "x", epochs=1, init=str(tmp_path / "none.pt")))
