@@ -2,44 +2,29 @@
 
 from __future__ import annotations
 
-import json
 import math
 import re
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from dolo.dataset import export
 from dolo.train import augment, data
 from dolo.train.loss import TARGET_COLUMNS, DoloLoss
+from tests.dolo_helpers import export_sample, needs_sample, one_torch_thread  # noqa: F401 (a fixture)
 
-SAMPLE = Path(__file__).parent / "data" / "dolo_sample"
 HW = (64, 96)
 
-pytestmark = pytest.mark.skipif(not (SAMPLE / "plan.json").exists(), reason="the committed sample is not there")
+pytestmark = [needs_sample, pytest.mark.usefixtures("one_torch_thread")]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread: the tensors here are tiny, and on a shared 2-core machine more threads only contend."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory) -> Path:
     """The sample exported with one episode as train and the other as val."""
-    root = tmp_path_factory.mktemp("dolo_data") / "sample"
-    shutil.copytree(SAMPLE, root)
-    plan = json.loads((root / "plan.json").read_text())
-    ids = [e["id"] for e in plan["episodes"]]
-    export.export_yolo(root, plan, {"train": ids, "val": ids[:1]})
-    return root
+    return export_sample(tmp_path_factory.mktemp("dolo_data") / "sample")
 
 
 def test_items_shapes_and_dtype(exported):

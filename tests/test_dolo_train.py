@@ -4,28 +4,21 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from dolo.dataset import export
 from dolo.train import augment, decode_np
 from dolo.train import labels as labels_mod
 from dolo.train.loss import ANCHORS, STRIDES, DoloLoss, LossWeights, bbox_ciou, labels_to_targets
 from dolo.train.ordinal import CrossEntropyHead, CumulativeLinkHead, make_head
 from shared import bins
+from tests.dolo_helpers import export_sample, needs_sample, one_torch_thread  # noqa: F401 (a fixture)
+
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    """One torch thread: the tensors here are tiny, and on a shared 2-core machine more threads only contend."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 def _set_params(head: CumulativeLinkHead, theta1: float, deltas) -> None:
@@ -234,15 +227,11 @@ def test_loss_drives_the_real_model(head):
     assert dist_p.shape == decoded.shape[:2] + (5,) and torch.allclose(rot_p.sum(-1), torch.ones(1), atol=1e-5)
 
 
-SAMPLE = Path(__file__).parent / "data" / "dolo_sample"
-
-
-@pytest.mark.skipif(not (SAMPLE / "plan.json").exists(), reason="the committed sample is not there")
+@needs_sample
 def test_flip_and_letterbox_on_the_exported_sample(tmp_path):
     """Export the committed sample (into a copy), read it back as rows, flip and letterbox real frames."""
-    shutil.copytree(SAMPLE, tmp_path / "sample")
+    export_sample(tmp_path / "sample", val=False)
     plan = json.loads((tmp_path / "sample" / "plan.json").read_text())
-    export.export_yolo(tmp_path / "sample", plan, {"train": [e["id"] for e in plan["episodes"]]})
     items = labels_mod.read_split(tmp_path / "sample" / "yolo" / "train")
     assert len(items) == sum(e["images"] for e in plan["episodes"]) and sum(len(r) for _, r in items) > 0
     c = augment.COL

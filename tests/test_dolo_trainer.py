@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -13,32 +12,20 @@ from pathlib import Path
 import pytest
 import torch
 
-from dolo.dataset import export
 from dolo.train import trainer
+from tests.dolo_helpers import export_sample, needs_sample, one_torch_thread  # noqa: F401 (a fixture)
 
-SAMPLE = Path(__file__).parent / "data" / "dolo_sample"
 REPO = Path(__file__).resolve().parents[1]
 HW = (128, 160)
 
-pytestmark = pytest.mark.skipif(not (SAMPLE / "plan.json").exists(), reason="the committed sample is not there")
+pytestmark = [needs_sample, pytest.mark.usefixtures("one_torch_thread")]
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
 
 
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("dolo_trainer") / "sample"
-    shutil.copytree(SAMPLE, root)
-    plan = json.loads((root / "plan.json").read_text())
-    ids = [e["id"] for e in plan["episodes"]]
-    export.export_yolo(root, plan, {"train": ids, "val": ids[:1]})
-    return root
+    return export_sample(tmp_path_factory.mktemp("dolo_trainer") / "sample")
 
 
 def _args(data: Path, out: Path, **kw) -> trainer.TrainArgs:
