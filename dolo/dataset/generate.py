@@ -23,12 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
+from dolo.dataset import plan as plans
+from dolo.dataset.plan import PlanError
+
 EXIT_USAGE = 2
 ID_PATTERN = re.compile(r"^[A-Za-z0-9_.-]+$")
-
-
-class PlanError(ValueError):
-    pass
 
 
 @dataclass(frozen=True)
@@ -85,8 +84,8 @@ class Generator:
     textures, camera, optional objects) from the episode's seed, and the scene's own objects are out of
     the simulator at that moment, so an episode renders the same on a fresh or a reused simulator."""
 
-    def __init__(self, plan: Plan, root: Path, progress):
-        self.plan, self.root, self.progress = plan, root, progress
+    def __init__(self, plan: Plan, out_dir: Path, progress):
+        self.plan, self.out_dir, self.progress = plan, out_dir, progress
         self.images_done = 0
         self._sims: dict[tuple[str, bool], tuple] = {}
 
@@ -112,7 +111,7 @@ class Generator:
     def run(self) -> None:
         todo = []
         for ep in self.plan.episodes:
-            if (self.root / ep.id / "DONE").exists():
+            if plans.is_done(self.out_dir, ep.id):
                 self.images_done += ep.images
             else:
                 todo.append(ep)
@@ -134,7 +133,7 @@ class Generator:
 
         from dolo.dataset import labels as lab
 
-        out = self.root / ep.id
+        out = plans.episode_dir(self.out_dir, ep.id)
         if out.exists():
             shutil.rmtree(out)  # a partial episode from an interrupted run: redo it whole
         (out / "images").mkdir(parents=True)
@@ -170,10 +169,10 @@ class Generator:
             self.progress({"progress": {"episode": ep.id, "image": k, "images_done": self.images_done}})
         tmp = out / "labels.jsonl.tmp"
         tmp.write_text("".join(line + "\n" for line in lines))
-        os.replace(tmp, out / "labels.jsonl")
+        os.replace(tmp, plans.labels_path(self.out_dir, ep.id))
         done = out / "DONE.tmp"
         done.write_text(json.dumps({"images": ep.images}) + "\n")
-        os.replace(done, out / "DONE")
+        os.replace(done, plans.done_path(self.out_dir, ep.id))
         return ep.images
 
     def _empty(self, sampler, renderer, rng, scene, tries: int = 8):
@@ -246,7 +245,7 @@ def main(argv=None) -> int:
 
         for m in sorted({ep.map for ep in plan.episodes}):
             simmod.resolve_map(m)
-        Generator(plan, args.plan.resolve().parent / "episodes", progress).run()
+        Generator(plan, args.plan.resolve().parent, progress).run()
     except PlanError as err:
         print(f"dolo generate: {err}", file=sys.stderr)
         return EXIT_USAGE

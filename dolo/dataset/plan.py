@@ -124,8 +124,13 @@ def labels_path(out_dir: Path, episode_id: str) -> Path:
     return episode_dir(out_dir, episode_id) / "labels.jsonl"
 
 
+def done_path(out_dir: Path, episode_id: str) -> Path:
+    """Written last, when the episode is complete: a rerun skips an episode that has it."""
+    return episode_dir(out_dir, episode_id) / "DONE"
+
+
 def is_done(out_dir: Path, episode_id: str) -> bool:
-    return (episode_dir(out_dir, episode_id) / "DONE").exists()
+    return done_path(out_dir, episode_id).exists()
 
 
 def read_labels(out_dir: Path, episode_id: str) -> list[dict]:
