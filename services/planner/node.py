@@ -30,7 +30,6 @@ class PlannerNode:
     def __init__(self, node: Node, params: PlannerParams, policy: Optional[str]):
         self.node, self.params, self.policy = node, params, policy
         self.log = node.log
-        self.camera_forward_m: Optional[float] = None  # from CameraInfo
         self.planner = Planner(params, policy)
         self.lanes = node.subscribe(keys.LANE)
         self.targets = node.subscribe(keys.TRACKER_TARGET, tracker="*")
@@ -95,11 +94,11 @@ class PlannerNode:
             self.planner.set_tracker_alive(name, up)
 
     def _on_camera_info(self, info: schema.CameraInfo) -> None:
-        if info.camera_forward_m == self.camera_forward_m:
+        known = self.planner.camera_forward_m
+        if info.camera_forward_m == known:
             return
         self.log.info("CameraInfo: camera %.3f m ahead of the axle%s", info.camera_forward_m,
-                      "" if self.camera_forward_m is None else f" (was {self.camera_forward_m:.3f} m)")
-        self.camera_forward_m = info.camera_forward_m
+                      "" if known is None else f" (was {known:.3f} m)")
         self.planner.set_camera_forward(info.camera_forward_m)
 
     def _on_lane(self, lane: schema.LaneEstimate) -> None:
@@ -133,7 +132,7 @@ class PlannerNode:
             self.log.info("frame seq went back (%d after %d): new episode, planner reset",
                           lane.seq, self.last_answer[0])
             self._reset()
-        if self.camera_forward_m is None and not self.warned_no_camera:
+        if self.planner.camera_forward_m is None and not self.warned_no_camera:
             self.warned_no_camera = True
             self.log.warning("no CameraInfo on %s yet: answering lane frames with a stop until it comes",
                              keys.CAMERA_INFO.key(self.node.robot))
@@ -154,7 +153,7 @@ class PlannerNode:
 
     def _reset(self) -> None:
         old = self.planner
-        self.planner = Planner(self.params, self.policy, self.camera_forward_m)
+        self.planner = Planner(self.params, self.policy, old.camera_forward_m)
         for name in self.alive:
             self.planner.set_tracker_alive(name, True)
         self.last_done = 0
