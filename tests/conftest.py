@@ -9,7 +9,6 @@ from tools.pipeline import Pipeline, PipelineError
 class Router:
     def __init__(self, pipe: Pipeline):
         self.pipeline, self.endpoint = pipe, pipe.endpoint
-        self.proc = Proc(pipe.children["router"])
         # Children started with this env reach this router and no other.
         self.env = {"DUCKIEFOLLOW_CONNECT": self.endpoint}
 
