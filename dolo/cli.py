@@ -271,6 +271,8 @@ def train(argv: Sequence[str]) -> int:
     parser.add_argument("--init", default=None, help="checkpoint to initialise the weights from")
     parser.add_argument("--freeze-backbone", action="store_true", help="train everything but the backbone")
     parser.add_argument("--boxes-only", action="store_true", help="zero the ordinal and continuous loss terms")
+    parser.add_argument("--ordinal-weight", type=float, default=None,
+                        help="loss weight of the distance and rotation bins (default: Table II's, CE 0.1, CLL 0.001)")
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default %(default)s)")
     parser.add_argument("--resume", action="store_true", help="require OUT/last.pt and continue from it")
@@ -278,7 +280,8 @@ def train(argv: Sequence[str]) -> int:
     a = parser.parse_args(argv)
     args = trainer.TrainArgs(data=a.data, out=a.out, size=a.size, ordinal=a.ordinal, epochs=a.epochs, batch=a.batch,
                              lr=a.lr, input_hw=a.input, seed=a.seed, init=a.init, freeze_backbone=a.freeze_backbone,
-                             boxes_only=a.boxes_only, workers=a.workers, threads=a.threads, resume=a.resume,
+                             boxes_only=a.boxes_only, ordinal_weight=a.ordinal_weight, workers=a.workers,
+                             threads=a.threads, resume=a.resume,
                              progress=not a.no_progress)
     try:
         trainer.train(args)

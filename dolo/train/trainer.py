@@ -41,7 +41,7 @@ METRICS = "metrics.jsonl"
 # Args that change what is trained; a resume with any of them different is refused. (workers, threads,
 # progress and resume itself only change how fast or how visibly it runs.)
 RUN_FIELDS = ("data", "size", "ordinal", "epochs", "batch", "lr", "input_hw", "seed", "init", "freeze_backbone",
-              "boxes_only")
+              "boxes_only", "ordinal_weight")
 
 
 class TrainError(Exception):
@@ -62,6 +62,8 @@ class TrainArgs:
     init: Optional[str] = None
     freeze_backbone: bool = False
     boxes_only: bool = False
+    # w4 = w5 for the distance and rotation bins; None: Table II's for the head (CE 0.1, CLL 0.001)
+    ordinal_weight: Optional[float] = None
     workers: int = 0
     threads: int = 2
     resume: bool = False
@@ -170,7 +172,8 @@ def train(args: TrainArgs, stop_after: Optional[int] = None) -> list[dict]:
     model = DoloModel(cfg)
     if args.init and resume_state is None:
         _load_init(model, args.init)
-    weights = LossWeights.for_head(args.ordinal)
+    overrides = {} if args.ordinal_weight is None else {"dist": args.ordinal_weight, "rot": args.ordinal_weight}
+    weights = LossWeights.for_head(args.ordinal, **overrides)
     if args.boxes_only:  # domain adaptation on boxes only: no ordinal or continuous supervision
         weights = dataclasses.replace(weights, dist=0.0, rot=0.0, dist_m=0.0, yaw=0.0)
     loss_fn = DoloLoss.for_model_config(cfg, weights=weights)

@@ -1,0 +1,1 @@
+"""`duckiefollow dolo eval`: an exported DOLO model scored on dataset splits (onnxruntime, no torch)."""
