@@ -1,4 +1,5 @@
-"""`duckiefollow dolo SUBCOMMAND`: the DOLO learned tracker's tools (dataset, train; eval, export next).
+"""`duckiefollow dolo SUBCOMMAND`: the DOLO learned tracker's tools (dataset, train; and from
+``dolo.cli_model``: export, eval, detect, table3).
 
     duckiefollow dolo dataset -o runs/dolo --images 3000 --seed 0
 
@@ -25,6 +26,7 @@ from typing import Callable, Optional, Sequence
 
 from tqdm import tqdm
 
+from dolo import cli_model
 from dolo.dataset import colour_masks, contact_sheet, export, manifest
 from dolo.dataset import plan as plans
 from dolo.dataset import splits as splitting
@@ -297,7 +299,11 @@ def train(argv: Sequence[str]) -> int:
 
 
 SUBCOMMANDS = {"dataset": (dataset, "render and label the DOLO dataset in the sim"),
-               "train": (train, "train the DOLO model on an exported dataset")}
+               "train": (train, "train the DOLO model on an exported dataset"),
+               "export": (cli_model.export, "a training checkpoint to ONNX with metadata"),
+               "eval": (cli_model.evaluate, "score an exported model on dataset splits (Table III)"),
+               "detect": (cli_model.detect, "run an exported model on images, write predictions JSON"),
+               "table3": (cli_model.table3, "our Table III from eval results, beside the paper's")}
 
 
 def main(argv: list[str] | None = None) -> int:

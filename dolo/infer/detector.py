@@ -16,7 +16,6 @@ on the ground plane through the training camera (``shared.camera``), scaled to t
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +26,7 @@ import numpy as np
 
 from dolo.infer import metadata as meta_mod
 from dolo.infer.metadata import ModelError
+from dolo.infer.schema import Detection
 from dolo.train import augment, decode_np
 from shared.camera import Camera
 
@@ -34,31 +34,6 @@ CONF_THRESHOLD = 0.25  # YOLOv5's detect default: the operating point of detect 
 IOU_THRESHOLD = 0.45  # NMS overlap, YOLOv5's default
 MAX_DETECTIONS = 100  # per image (COCO's maxDets)
 EVAL_CONF_THRESHOLD = 0.001  # for mAP: the whole precision-recall curve, as YOLOv5's val does
-
-
-@dataclass
-class Detection:
-    """One detection, in the source image's pixels (see docs/dolo.md for the JSON schema)."""
-
-    class_name: str
-    class_id: int
-    score: float
-    box: tuple[float, float, float, float]  # x0, y0, x1, y1
-    distance_m: float
-    bearing_rad: float
-    yaw_rad: float
-    distance_bin: int
-    rotation_bin: int
-    distance_probs: list[float]
-    rotation_probs: list[float]
-
-    def to_dict(self) -> dict:
-        return {"class": self.class_name, "class_id": self.class_id, "score": round(self.score, 5),
-                "box": [round(v, 2) for v in self.box], "distance_m": round(self.distance_m, 4),
-                "bearing_rad": round(self.bearing_rad, 5), "yaw_rad": round(self.yaw_rad, 5),
-                "distance_bin": self.distance_bin, "rotation_bin": self.rotation_bin,
-                "distance_probs": [round(p, 5) for p in self.distance_probs],
-                "rotation_probs": [round(p, 5) for p in self.rotation_probs]}
 
 
 @dataclass
@@ -163,7 +138,7 @@ class Detector:
         for i in range(len(pred)):
             c = int(class_ids[i])
             out.append(Detection(
-                class_name=self.names[c], class_id=c, score=float(scores[i]), box=tuple(float(v) for v in boxes[i]),
+                class_name=self.names[c], class_id=c, score=float(scores[i]), box=[float(v) for v in boxes[i]],
                 distance_m=float(distance[i]), bearing_rad=float(bearing[i]), yaw_rad=float(yaw[i]),
                 distance_bin=int(dist_p[i].argmax()), rotation_bin=int(rot_p[i].argmax()),
                 distance_probs=[float(p) for p in dist_p[i]], rotation_probs=[float(p) for p in rot_p[i]]))
@@ -199,6 +174,3 @@ def read_rgb(path: Path) -> np.ndarray:
     return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
 
 
-def wrap_angle(a: np.ndarray | float) -> np.ndarray | float:
-    """Wrap to (-pi, pi]."""
-    return np.arctan2(np.sin(a), np.cos(a)) if isinstance(a, np.ndarray) else math.atan2(math.sin(a), math.cos(a))

@@ -52,7 +52,7 @@ def build(cfg: dict, layout: dict, head_meta: dict, camera: dict, training: dict
 def parse(custom: dict, source: str) -> dict:
     """The document from onnxruntime's custom metadata map; ModelError naming what is missing."""
     if KEY not in custom:
-        raise ModelError(f"{source} has no '{KEY}' metadata: not a DOLO export (make one with duckiefollow dolo export)")
+        raise ModelError(f"{source} has no '{KEY}' metadata: not a DOLO export (make one: duckiefollow dolo export)")
     try:
         doc = json.loads(custom[KEY])
     except json.JSONDecodeError as err:
