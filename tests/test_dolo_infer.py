@@ -175,3 +175,26 @@ def test_train_command_leaves_defaults_out():
     args = trainer.TrainArgs(data="d", out="o", size="t", freeze_backbone=True, input_hw=(256, 320), init="a.pt")
     assert train_command(vars(args)) == "duckiefollow dolo train --data d --out o --size t --init a.pt " \
                                         "--freeze-backbone"
+
+
+def test_eval_cli_writes_metrics_plots_and_a_table3(models, tmp_path):
+    out = tmp_path / "eval"
+    res = _cli("eval", "--model", str(models["ce"][2]), "--data", str(models["data"]), "--splits", "train,val",
+               "-o", str(out), "--no-progress")
+    assert res.returncode == 0, res.stderr
+    doc = json.loads((out / "eval.json").read_text())
+    assert set(doc["splits"]) == {"train", "val"}
+    row = doc["splits"]["train"]
+    assert 0.0 <= row["map50"] <= 1.0 and row["map50_95"] <= row["map50"]
+    assert set(row["per_class"]) == {"duckiebot", "duckie"}
+    assert set(row["per_map"]) == {"regress_4way_adam", "udem1"}  # the sample's two maps
+    assert np.asarray(row["distance_bin"]["confusion"]).shape == (5, 5)
+    for name in (row["pr_plot"], row["confusion_plot"], "report.md"):
+        assert (out / name).stat().st_size > 0
+    table = tmp_path / "table3.md"
+    res = _cli("table3", "--row", f"tiny={out}", "-o", str(table))
+    assert res.returncode == 0, res.stderr
+    text = table.read_text()
+    assert "### train" in text and "paper: CLL, 50 epochs" in text and "| tiny |" in text
+    res = _cli("table3", "--row", f"x={tmp_path / 'none'}")
+    assert res.returncode == 2 and "no evaluation at" in res.stderr
