@@ -16,6 +16,15 @@ Rotation is the leader's heading relative to the follower (``Target.yaw_rad``),
 positive turned LEFT. Bin 0 is "very left" (yaw well above zero), bin 4 is
 "very right" (yaw well below zero), so the index runs left to right as a person
 reads the labels.
+
+Beyond +-90 degrees (an object facing the camera) the yaw is folded back about the
+line across the view: the bin is that of atan2(sin yaw, |cos yaw|), which way the
+object is turned across the line of sight, so 150 degrees (facing us, turned to its
+left) is "left" like 30 degrees, and 180 degrees is "center" like 0. Without the fold
+the bins would jump from "very left" to "very right" at 180 degrees, where frames a
+degree apart look the same; with it the bin is a continuous function of the yaw.
+A follower's leader (seen from behind) never reaches the fold; the front/back
+ambiguity is left to the continuous yaw (sin, cos), which has no wrap at all.
 """
 
 from __future__ import annotations
@@ -61,7 +70,8 @@ def rotation_bin(yaw_rad: Optional[float]) -> int:
     yaw_rad = _as_finite(yaw_rad)
     if yaw_rad is None:
         return UNKNOWN
-    yaw = math.atan2(math.sin(yaw_rad), math.cos(yaw_rad))  # wrap to (-pi, pi]
+    # Wrap to (-pi, pi] and fold |yaw| > 90 degrees back across the line of sight (see the module docstring).
+    yaw = math.atan2(math.sin(yaw_rad), abs(math.cos(yaw_rad)))
     centre, side = ROTATION_EDGES_RAD
     magnitude = abs(yaw)
     if magnitude <= centre:
@@ -69,6 +79,16 @@ def rotation_bin(yaw_rad: Optional[float]) -> int:
     if magnitude <= side:
         return 1 if yaw > 0 else 3
     return 0 if yaw > 0 else 4
+
+
+def label_bins(label: dict) -> tuple[int, int]:
+    """(distance bin, rotation bin) of a dataset label: from its distance_m and yaw_rad where they are
+    known (so that a set generated under older bin edges reads with today's), else its stored bins."""
+    stored_d, stored_r = label.get("distance_bin"), label.get("rotation_bin")
+    d = distance_bin(label.get("distance_m"))
+    r = rotation_bin(label.get("yaw_rad"))
+    return (d if d != UNKNOWN or stored_d is None else int(stored_d),
+            r if r != UNKNOWN or stored_r is None else int(stored_r))
 
 
 def distance_label(index: int) -> str:

@@ -40,6 +40,19 @@ def test_rotation_bins_mirror_and_wrap():
     assert bins.rotation_bin(math.radians(355)) == 2
 
 
+@pytest.mark.parametrize("yaw_deg, expected", [(175, 2), (-175, 2), (180, 2), (150, 1), (-150, 3), (100, 0),
+                                               (-100, 4), (91, 0)])
+def test_facing_the_camera_folds_back_across_the_line_of_sight(yaw_deg, expected):
+    """No jump at 180 degrees: a robot facing us is binned by which way it is turned."""
+    assert bins.rotation_bin(math.radians(yaw_deg)) == expected
+
+
+def test_label_bins_come_from_the_measurements_where_known():
+    assert bins.label_bins({"distance_m": 0.5, "yaw_rad": math.pi, "distance_bin": 4, "rotation_bin": 0}) == (2, 2)
+    assert bins.label_bins({"distance_m": None, "yaw_rad": None, "distance_bin": 1, "rotation_bin": 3}) == (1, 3)
+    assert bins.label_bins({}) == (bins.UNKNOWN, bins.UNKNOWN)
+
+
 def test_every_bin_has_a_label_and_numpy_scalars_work():
     np = pytest.importorskip("numpy")
     assert len(bins.DISTANCE_LABELS) == len(bins.DISTANCE_EDGES_M) + 1 == 5

@@ -77,11 +77,9 @@ def _link(source: Path, target: Path) -> str:
 
 def _extra(obj: dict) -> dict:
     extra = {"class": obj["class"], **{k: obj.get(k) for k in EXTRA_FIELDS}}
-    # The bins are the label's own; recomputed here only if a label lacks them, from shared/bins.py.
-    if extra["distance_bin"] is None:
-        extra["distance_bin"] = bins.distance_bin(obj.get("distance_m"))
-    if extra["rotation_bin"] is None:
-        extra["rotation_bin"] = bins.rotation_bin(obj.get("yaw_rad"))
+    # The bins follow from the label's distance and yaw by shared/bins.py (its stored bins only where those
+    # are unknown), so a set rendered before a change of the bins' definition exports with today's.
+    extra["distance_bin"], extra["rotation_bin"] = bins.label_bins(obj)
     return extra
 
 

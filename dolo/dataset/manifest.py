@@ -74,10 +74,7 @@ def count(out_dir: Path, plan: dict, splits: dict) -> dict:
                 entry = per_class[obj["class"]]
                 entry["boxes"] += 1
                 entry["truncated"] += bool(obj.get("truncated"))
-                dbin = obj.get("distance_bin")
-                rbin = obj.get("rotation_bin")
-                dbin = bins.distance_bin(obj.get("distance_m")) if dbin is None else dbin
-                rbin = bins.rotation_bin(obj.get("yaw_rad")) if rbin is None else rbin
+                dbin, rbin = bins.label_bins(obj)
                 entry["distance_bins"][int(dbin)] += 1
                 entry["rotation_bins"][int(rbin)] += 1
     for entry in per_class.values():

@@ -12,15 +12,13 @@ out of the loss by the caller (``dolo.train.loss``).
   softplus(delta) + a small minimum gap, so no weights (trained or adversarial) can unorder them.
 
 Rotation wrap beyond +-90 degrees (a robot facing the camera). The rotation task runs from
-"very left" (bin 0) to "very right" (bin 4) and ``shared.bins.rotation_bin`` saturates: any
-relative yaw with |yaw| > 30 degrees is bin 0 if positive and bin 4 if negative, after wrapping to
-(-pi, pi]. So yaw beyond +-90 degrees is not a separate class; it stays in the extreme bin of its
-sign, and the ordinal scale is the line [left ... right], never a circle. We keep that, because
-the bins are defined once and every tracker uses them. The one discontinuity is at +-180 degrees
-(facing the camera exactly), where an infinitesimal change jumps from bin 0 to bin 4, the two ends
-of the scale, which a cumulative link model ranks as the worst possible error. Such frames are rare
-for a follower (the leader drives away from it) and the ambiguity is left to the continuous yaw head
-(sin, cos; see ``dolo.train.loss``), which has no wrap at all; the planner should read yaw from it.
+"very left" (bin 0) to "very right" (bin 4) on the line, never a circle: ``shared.bins.rotation_bin``
+folds a yaw beyond +-90 degrees back across the line of sight (the bin of atan2(sin yaw, |cos yaw|)),
+so a robot facing the camera is binned by which way it is turned, and 180 degrees is "center". The
+bin is then a continuous function of the yaw (no jump from bin 0 to bin 4 at 180 degrees, which a
+cumulative link model would rank as the worst possible error), and the ordinal scale is honest.
+The front/back ambiguity the fold leaves is the continuous yaw head's (sin, cos; ``dolo.train.loss``),
+which has no wrap at all; the planner reads yaw from it.
 """
 
 from __future__ import annotations
