@@ -22,6 +22,7 @@ from dolo.infer.detector import Detector, ModelError, read_rgb
 from dolo.model import DoloConfig, DoloModel
 from dolo.train import trainer
 from dolo.train.export import export_checkpoint, train_command
+from shared.camera import intrinsics
 from tests.dolo_helpers import export_sample, needs_sample, one_torch_thread  # noqa: F401 (a fixture)
 
 REPO = Path(__file__).resolve().parents[1]
@@ -63,6 +64,8 @@ def test_export_metadata_says_how_to_use_and_remake_the_model(models):
     assert "--size t" in training["commands"][-1] and "--input 128x160" in training["commands"][-1]
     assert training["epoch"] == 1 and training["seconds"] > 0
     assert det.meta["camera"]["width"] == 640 and len(det.meta["camera"]["K"]) == 9
+    # the sim's own 75-degree camera, not a domain-randomised frame's field of view
+    assert det.meta["camera"]["K"][0] == pytest.approx(intrinsics(640, 480, 75.0)[0, 0], abs=1e-3)
 
 
 def test_onnxruntime_agrees_with_torch_on_the_exported_weights(models):

@@ -91,7 +91,7 @@ def training_history(ckpt: dict, depth: int = 0) -> list[dict]:
 
 
 def dataset_facts(data_dir: Path) -> tuple[dict, Optional[dict]]:
-    """({dataset, labels_sha256, made_by}, the camera of its first labelled frame) from a dataset folder."""
+    """({dataset, labels_sha256, made_by}, the sim camera of its first plain frame) from a dataset folder."""
     data_dir = Path(data_dir)
     root = data_dir.parent if data_dir.name == "yolo" else data_dir
     facts: dict = {"dataset": str(root)}
@@ -100,11 +100,12 @@ def dataset_facts(data_dir: Path) -> tuple[dict, Optional[dict]]:
         doc = json.loads(manifest.read_text())
         facts["labels_sha256"] = doc.get("labels_sha256_all")
         facts["made_by"] = doc.get("command")
+    # The sim's own camera: a frame without domain randomisation, which also randomises the field of view.
     camera = None
     for labels in sorted((root / "episodes").glob("*/labels.jsonl")):
         for line in labels.read_text().splitlines():
-            if line.strip():
-                entry = json.loads(line)
+            entry = json.loads(line) if line.strip() else {}
+            if entry and not entry.get("domain_rand"):
                 camera = {**entry["camera"], "width": entry["width"], "height": entry["height"]}
                 break
         if camera:
