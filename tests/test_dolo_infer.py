@@ -191,6 +191,7 @@ def test_eval_cli_writes_metrics_plots_and_a_table3(models, tmp_path):
     assert 0.0 <= row["map50"] <= 1.0 and row["map50_95"] <= row["map50"]
     assert set(row["per_class"]) == {"duckiebot", "duckie"}
     assert set(row["per_map"]) == {"regress_4way_adam", "udem1"}  # the sample's two maps
+    assert row["markerless_duckiebots"]["true_boxes"] > 0
     assert np.asarray(row["distance_bin"]["confusion"]).shape == (5, 5)
     for name in (row["pr_plot"], row["confusion_plot"], "report.md"):
         assert (out / name).stat().st_size > 0

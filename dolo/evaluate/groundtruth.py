@@ -28,6 +28,7 @@ class ImageTruth:
     width: int
     height: int
     rows: np.ndarray  # (N, 10) augment.LABEL_COLUMNS, boxes normalised to the source image
+    has_marker: np.ndarray | None = None  # (N,) bool: a duckiebot carrying the leader's ArUco marker
 
     @property
     def boxes(self) -> np.ndarray:
@@ -50,5 +51,6 @@ def read_truth(dataset_dir: Path, split: str, image_size: tuple[int, int] = (640
     entries = [json.loads(line) for line in (folder / "extra.jsonl").read_text().splitlines() if line.strip()]
     items = labels_mod.read_split(folder)
     w, h = image_size
-    return [ImageTruth(i, path, entry.get("map", "?"), w, h, rows)
+    return [ImageTruth(i, path, entry.get("map", "?"), w, h, rows,
+                       np.array([bool(b.get("has_marker")) for b in entry["boxes"]], dtype=bool))
             for i, ((path, rows), entry) in enumerate(zip(items, entries))]

@@ -16,10 +16,23 @@ from tqdm import tqdm
 
 from dolo.evaluate import coco, plots
 from dolo.evaluate.groundtruth import read_truth
-from dolo.evaluate.matching import IOU_MATCH, MatchTally
+from dolo.evaluate.matching import IOU_MATCH, MatchTally, match_image
 from dolo.infer.detector import CONF_THRESHOLD, EVAL_CONF_THRESHOLD, Detector, read_rgb
 
 DEFAULT_SPLITS = ("test", "test_map")
+
+
+def markerless_recall(truths, low: dict) -> dict:
+    """Recall of duckiebots without the ArUco marker (the ones only DOLO can see), at the operating point."""
+    found = total = 0
+    for t in truths:
+        if t.has_marker is None:
+            continue
+        subset = (t.classes == 0) & ~t.has_marker
+        total += int(subset.sum())
+        operating = [d for d in low[t.image_id] if d.score >= CONF_THRESHOLD]
+        found += sum(1 for _, j in match_image(t, operating) if subset[j])
+    return {"true_boxes": total, "recall": round(found / total, 4) if total else None}
 
 
 def _split_rows(truths, low: dict, names: Sequence[str]) -> dict:
@@ -35,6 +48,7 @@ def _split_rows(truths, low: dict, names: Sequence[str]) -> dict:
             per_class[name].add(t, operating, class_id=c)
     out = {"images": len(truths), "map50": row["map50"], "map50_95": row["map50_95"], **tally.report()}
     out["per_class"] = {name: {**row["per_class"][name], **per_class[name].report()} for name in names}
+    out["markerless_duckiebots"] = markerless_recall(truths, low)
     return out, row["pr_curves"]
 
 
@@ -107,6 +121,8 @@ def report_markdown(doc: dict) -> str:
                   _table("rows", [("all", metric_cells(row))]
                          + [(name, metric_cells(r)) for name, r in row["per_class"].items()]
                          + [(m, metric_cells(r)) for m, r in row["per_map"].items()]), "",
+                  f"Markerless duckiebots: recall {_f(row['markerless_duckiebots']['recall'])} of "
+                  f"{row['markerless_duckiebots']['true_boxes']}. "
                   f"Bearing error median {_f(row['bearing_error_deg']['median'], 2)}°; distance error median "
                   f"(all ranges) {_f(row['distance_error_m']['all']['median'], 3)} m; mean detect "
                   f"{row['mean_detect_ms']} ms/image.", "",
