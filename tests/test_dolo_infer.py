@@ -122,9 +122,18 @@ def test_postprocess_thresholds_suppresses_and_maps_back_to_the_image(models):
     assert first.score == pytest.approx(0.9 * 0.95, rel=1e-5)
     np.testing.assert_allclose(first.box, [(60 - 0) * 4, (54 - 4) * 4, 100 * 4, (74 - 4) * 4], atol=1e-3)
     assert first.distance_bin == 2 and first.distance_m == pytest.approx(0.5, rel=1e-5)
-    assert first.yaw_rad == pytest.approx(0.3, abs=1e-5)
     assert first.bearing_rad == pytest.approx(0.0, abs=3e-3)  # box centred on the image's centre column
+    assert first.yaw_rad == pytest.approx(0.3 + first.bearing_rad, abs=1e-5)  # observation angle + bearing
     assert sum(first.distance_probs) == pytest.approx(1.0)
+
+
+def test_yaw_is_the_observation_angle_plus_the_bearing(models):
+    """The same look (observation angle 0) on the image's left is a yaw to the left by the bearing."""
+    det = Detector(models["ce"][2])
+    left = dict(xywh=[30, 64, 20, 20], obj=0.9, cls=[0.95, 0.05], dist_bin=2, metres=0.5, yaw=0.0)
+    (d,) = det.postprocess(_fake_pred(det, [left]), (480, 640))
+    assert d.bearing_rad > 0.3  # well left of the centre line
+    assert d.yaw_rad == pytest.approx(d.bearing_rad, abs=1e-5)
 
 
 def test_a_file_that_is_not_a_dolo_export_is_refused_by_name(models, tmp_path):

@@ -10,8 +10,10 @@ Outside the graph, in numpy: score = objectness x class probability (YOLOv5's), 
 threshold, class-aware NMS (OpenCV's ``NMSBoxesBatched``), boxes mapped back to the source image's
 pixels, and the heads decoded (``dolo.train.decode_np``): bin probabilities (softmax for CE; the
 cumulative link model with the trained cutpoints from the metadata for CLM), distance in metres (exp
-of the log-distance channel), relative yaw (atan2 of sin, cos) and the bearing of the box centre's ray
-on the ground plane through the training camera (``shared.camera``), scaled to the image's size.
+of the log-distance channel), the bearing of the box centre's ray on the ground plane through the
+training camera (``shared.camera``, scaled to the image's size), and the relative yaw: atan2 of the
+sin, cos channels, which are of the observation angle (yaw relative to the line of sight), plus the
+bearing.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ from typing import Optional
 import cv2
 import numpy as np
 
-from dolo.infer import metadata as meta_mod
+from dolo.infer import metadata
 from dolo.infer.metadata import ModelError
 from dolo.infer.schema import Detection
 from dolo.train import augment, decode_np
@@ -76,7 +78,7 @@ class Detector:
         except Exception as err:  # onnxruntime raises its own exception types for unreadable files
             raise ModelError(f"model {self.model_path} cannot be loaded by onnxruntime: {err}") from err
         custom = self.session.get_modelmeta().custom_metadata_map
-        self.meta = meta_mod.parse(custom, source=str(self.model_path))
+        self.meta = metadata.parse(custom, source=str(self.model_path))
         self.input_name = self.session.get_inputs()[0].name
         self.input_hw = tuple(self.meta["input_hw"])
         self.names = list(self.meta["names"])
@@ -131,9 +133,11 @@ class Detector:
         boxes[:, [1, 3]] = boxes[:, [1, 3]].clip(0, h)
         dist_p, rot_p = self._bin_probs(pred)
         distance = decode_np.distance_m(pred[:, lay["dist_m"]][:, 0])
-        yaw = decode_np.yaw_rad(pred[:, lay["yaw"]])
         centres = np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))
         bearing = self.camera.scaled_to(w, h).bearing(centres)
+        yaw = decode_np.yaw_rad(pred[:, lay["yaw"]])
+        if self.meta.get("yaw_frame") == metadata.LINE_OF_SIGHT:  # the head gives the observation angle
+            yaw = np.arctan2(np.sin(yaw + bearing), np.cos(yaw + bearing))
         out = []
         for i in range(len(pred)):
             c = int(class_ids[i])

@@ -23,8 +23,11 @@ PREPROCESSING = {
     "layout": "NCHW float32, batch 1",
 }
 OUTPUT = ("pred (1, N, no): per anchor x, y, w, h (input pixels), objectness and class probabilities, then the raw "
-          "distance and rotation heads (CE logits or the CLM latent f), log distance in metres, yaw sin and cos; "
+          "distance and rotation heads (CE logits or the CLM latent f), log distance in metres, sin and cos of the "
+          "observation angle (yaw relative to the line of sight: yaw = atan2(sin, cos) + bearing of the box centre); "
           "score = objectness x class probability; NMS is outside the graph")
+# The yaw channels hold the observation angle (yaw relative to the line of sight): yaw = it + bearing.
+LINE_OF_SIGHT = "line_of_sight"
 REQUIRED = ("format", "names", "input_hw", "strides", "anchors", "layout", "ordinal", "camera")
 
 
@@ -44,7 +47,8 @@ def build(cfg: dict, layout: dict, head_meta: dict, camera: dict, training: dict
     doc = {"format": FORMAT, "names": list(cfg["names"]), "input_hw": list(cfg["input_hw"]),
            "strides": list(cfg["strides"]), "anchors": cfg["anchors"],
            "layout": {k: [s.start, s.stop] for k, s in layout.items()}, "bins": bins_meta(),
-           "preprocessing": PREPROCESSING, "output": OUTPUT, "camera": camera, "training": training}
+           "preprocessing": PREPROCESSING, "output": OUTPUT, "camera": camera, "training": training,
+           "yaw_frame": LINE_OF_SIGHT}
     doc.update(head_meta)  # ordinal, and the CLM cutpoints
     return doc
 

@@ -36,6 +36,7 @@ class DoloConfig:
     strides: tuple[int, ...] = (8, 16, 32)
     input_hw: tuple[int, int] = (256, 320)  # (H, W), multiples of the largest stride
     names: tuple[str, ...] = field(default=("duckiebot", "duckie"))
+    coords: bool = True  # CoordConv: the head sees each cell's position (see dolo.model.yolo.Detect)
 
     def __post_init__(self) -> None:
         if self.ordinal not in ORDINAL_MODES:
@@ -97,4 +98,5 @@ class DoloConfig:
         d["strides"] = tuple(int(s) for s in d["strides"])
         d["input_hw"] = tuple(int(s) for s in d["input_hw"])
         d["names"] = tuple(d["names"])
+        d.setdefault("coords", False)  # checkpoints from before CoordConv
         return cls(**d)

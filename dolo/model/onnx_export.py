@@ -35,6 +35,8 @@ def export_onnx(model: DoloModel, path: str | Path, opset: int = 17, batch: int 
     x = torch.zeros(batch, 3, h, w)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", DeprecationWarning)  # the legacy exporter's notice, expected here
+        # the head's coordinate channels are traced at the fixed input size, which is what we want
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
         torch.onnx.export(
             wrapped, (x,), str(path), opset_version=opset, dynamo=False, input_names=["images"], output_names=["pred"]
         )

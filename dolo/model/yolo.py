@@ -110,7 +110,8 @@ class Detect(nn.Module):
         w, h = (sigmoid(tw, th) * 2) ** 2 * anchor                    box size, input pixels (0..4x anchor)
         obj, cls = sigmoid(.)
         dist, rot, dist_m, yaw_sin, yaw_cos: raw; their meaning is the loss's (dolo.train.loss): the ordinal
-        heads' logits or latent f, dist_m in log metres (distance = exp), yaw = atan2(yaw_sin, yaw_cos).
+        heads' logits or latent f, dist_m in log metres (distance = exp), yaw_sin, yaw_cos of the observation
+        angle (yaw relative to the line of sight; yaw = atan2(yaw_sin, yaw_cos) + bearing).
     """
 
     def __init__(self, cfg: DoloConfig, in_channels):
@@ -119,7 +120,13 @@ class Detect(nn.Module):
         self.register_buffer("stride", torch.tensor(cfg.strides, dtype=torch.float32), persistent=False)
         # anchors in input pixels, (nl, na, 2)
         self.register_buffer("anchors", torch.tensor(cfg.anchors, dtype=torch.float32), persistent=False)
-        self.m = nn.ModuleList(nn.Conv2d(c, self.na * self.no, 1) for c in in_channels)
+        # CoordConv: each scale's features get two channels more, the cell's column and row scaled to -1..1.
+        # A fully convolutional head cannot otherwise tell where in the image a cell is, and the rotation
+        # bins are of the yaw relative to the camera's heading, which is the observation angle (what the
+        # object looks like, the same anywhere in the image) plus the bearing (where it is).
+        self.coords = bool(cfg.coords)
+        extra = 2 if self.coords else 0
+        self.m = nn.ModuleList(nn.Conv2d(c + extra, self.na * self.no, 1) for c in in_channels)
         self._init_biases(cfg)
 
     def _init_biases(self, cfg: DoloConfig) -> None:
@@ -133,10 +140,21 @@ class Detect(nn.Module):
             b[:, 5 : 5 + self.nc] += math.log(0.6 / (self.nc - 0.99))  # classes nearly balanced
             conv.bias = nn.Parameter(b.view(-1))
 
+    @staticmethod
+    def coord_channels(x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W) -> (B, 2, H, W): column and row of each cell, -1 at the first, +1 at the last."""
+        b, _, ny, nx = x.shape
+        # arange, not linspace: the ONNX exporter turns linspace into double-precision ops that Conv refuses.
+        col = torch.arange(nx, device=x.device, dtype=x.dtype) * (2.0 / max(nx - 1, 1)) - 1.0
+        row = torch.arange(ny, device=x.device, dtype=x.dtype) * (2.0 / max(ny - 1, 1)) - 1.0
+        return torch.cat((col.view(1, 1, 1, nx).expand(b, 1, ny, nx), row.view(1, 1, ny, 1).expand(b, 1, ny, nx)), 1)
+
     def forward(self, xs):
         raw = []
         for i, x in enumerate(xs):
             b, _, ny, nx = x.shape
+            if self.coords:
+                x = torch.cat((x, self.coord_channels(x)), 1)
             # (B, na*no, H, W) -> (B, na, no, H, W) -> (B, na, H, W, no)
             raw.append(self.m[i](x).view(b, self.na, self.no, ny, nx).permute(0, 1, 3, 4, 2).contiguous())
         if self.training:

@@ -1,16 +1,20 @@
 """The DOLO loss: YOLOv5's box, objectness and class terms, two ordinal terms and two continuous ones.
 
 L = w_box * (1 - CIoU) + w_obj * BCE(obj, IoU) + w_cls * BCE(cls) + w_dist * L_dist + w_rot * L_rot
-    + w_dist_m * smoothL1(log distance) + w_yaw * smoothL1((sin, cos) of yaw)
+    + w_dist_m * smoothL1(log distance) + w_yaw * smoothL1((sin, cos) of the observation angle)
 
 Head outputs (the model's layout): a list with one tensor per scale (strides 8, 16, 32), each
 ``(B, 3, H, W, O)`` with channels ``[tx, ty, tw, th, obj, cls (nc), dist (d_out), rot (r_out),
 dist_m (1), yaw_sin, yaw_cos]``; d_out = r_out = 5 for the CE heads and 1 (the latent f) for the
 cumulative link heads. Decoding: xy = (sigmoid * 2 - 0.5 + grid) * stride, wh = (sigmoid * 2)^2 * anchor;
-distance_m = exp(dist_m) (the channel is log metres); yaw = atan2(yaw_sin, yaw_cos).
+distance_m = exp(dist_m) (the channel is log metres); the yaw channels are the sin and cos of the
+**observation angle** alpha = yaw - bearing, the object's heading relative to the line of sight to it,
+which is what its appearance shows wherever it is in the image (KITTI's alpha); the relative yaw is
+atan2(yaw_sin, yaw_cos) + the bearing of the box centre, added at decoding (``dolo.infer.detector``).
 
 Targets: one tensor ``(M, 11)`` for the batch, ``TARGET_COLUMNS``:
 ``[image_index, class, cx, cy, w, h, distance_bin, rotation_bin, distance_m, yaw_sin, yaw_cos]``
+(yaw_sin, yaw_cos: of the observation angle yaw - bearing)
 with cx, cy, w, h **normalised to the model input** (after letterboxing; YOLOv5's convention, and
 what the YOLO text files hold, mapped by ``dolo.train.augment.letterbox``). An unknown bin is -1 and
 an unknown distance or yaw is NaN: that box still trains box, objectness and class, and the
@@ -229,13 +233,14 @@ class DoloLoss(nn.Module):
 
 def labels_to_targets(labels_per_image: Sequence) -> torch.Tensor:
     """Label rows (``dolo.train.augment.LABEL_COLUMNS``, normalised to the model input) of each image
-    in a batch -> the (M, 11) targets tensor, with the image's index first and yaw as (sin, cos)."""
+    in a batch -> the (M, 11) targets tensor, with the image's index first and the observation angle
+    (yaw - bearing) as (sin, cos)."""
     rows = []
     for index, labels in enumerate(labels_per_image):
         lab = torch.as_tensor(labels, dtype=torch.float32).reshape(-1, 10)
         if not lab.shape[0]:
             continue
-        yaw = lab[:, 9]
+        alpha = lab[:, 9] - lab[:, 8]  # observation angle: yaw - bearing (NaN if either is unknown)
         rows.append(torch.cat((torch.full((lab.shape[0], 1), float(index)), lab[:, :8],
-                               torch.sin(yaw)[:, None], torch.cos(yaw)[:, None]), 1))
+                               torch.sin(alpha)[:, None], torch.cos(alpha)[:, None]), 1))
     return torch.cat(rows) if rows else torch.zeros((0, len(TARGET_COLUMNS)))
