@@ -155,3 +155,16 @@ def test_model_and_loss_fit_one_batch(ordinal):
         losses.append(total.item())
     print(ordinal, ["%.3f" % v for v in losses])
     assert losses[-1] < 0.85 * losses[0], losses  # clm starts lower (weights 0.001 on its ordinal terms)
+
+
+def test_head_coordinate_channels_span_the_grid():
+    """CoordConv: the head's two extra channels run -1..1 across columns and rows, the same for every image."""
+    from dolo.model.yolo import Detect
+
+    xy = Detect.coord_channels(torch.zeros(2, 8, 4, 5))
+    assert xy.shape == (2, 2, 4, 5)
+    assert torch.allclose(xy[0, 0, 0], torch.tensor([-1.0, -0.5, 0.0, 0.5, 1.0]))
+    assert torch.allclose(xy[1, 1, :, 3], torch.tensor([-1.0, -1 / 3, 1 / 3, 1.0]))
+    m = build_model("t", input_hw=(64, 96))
+    assert m.head.m[0].in_channels == m.neck.out_channels[0] + 2
+    assert build_model("t", input_hw=(64, 96), coords=False).head.m[0].in_channels == m.neck.out_channels[0]
