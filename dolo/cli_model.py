@@ -121,14 +121,14 @@ def _detect(a: argparse.Namespace) -> int:
 
     from dolo.infer import schema
     from dolo.infer.detector import Detector, read_rgb
-    from dolo.infer.draw import draw_detections
+    from dolo.infer.draw import draw_detections, montage
 
     detector = Detector(Path(a.model), threads=a.threads, conf_threshold=a.conf, iou_threshold=a.iou)
     paths = image_paths(a.inputs)
     draw_dir = Path(a.draw) if a.draw else None
     if draw_dir:
         draw_dir.mkdir(parents=True, exist_ok=True)
-    images, errors = [], []
+    images, errors, drawn_frames = [], [], []
     for path in tqdm(paths, desc="detect", unit="img", disable=a.no_progress or len(paths) < 2):
         try:
             image = read_rgb(path)
@@ -138,14 +138,21 @@ def _detect(a: argparse.Namespace) -> int:
         dets = detector.detect(image)
         images.append(schema.ImageResult(image=str(path), width=image.shape[1], height=image.shape[0],
                                          detections=dets))
-        if draw_dir:
-            drawn = cv2.cvtColor(draw_detections(image, dets), cv2.COLOR_RGB2BGR)
-            cv2.imwrite(str(draw_dir / f"{len(images) - 1:05d}_{path.stem}.jpg"), drawn)
+        if draw_dir or (a.montage and len(drawn_frames) < a.montage_frames):
+            drawn = draw_detections(image, dets)
+            if draw_dir:
+                cv2.imwrite(str(draw_dir / f"{len(images) - 1:05d}_{path.stem}.jpg"),
+                            cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
+            if a.montage and len(drawn_frames) < a.montage_frames:
+                drawn_frames.append(drawn)
     doc = schema.Predictions(model=str(a.model), format=detector.meta["format"], input_hw=list(detector.input_hw),
                              conf_threshold=a.conf, iou_threshold=a.iou, images=images, errors=errors)
     out = Path(a.output)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_bytes(msgspec.json.format(msgspec.json.encode(doc), indent=1) + b"\n")
+    if a.montage and drawn_frames:
+        Path(a.montage).parent.mkdir(parents=True, exist_ok=True)
+        cv2.imwrite(str(a.montage), cv2.cvtColor(montage(drawn_frames), cv2.COLOR_RGB2BGR))
     total = sum(len(r.detections) for r in images)
     print(f"{out}: {total} detections in {len(images)} images" + (f"; {len(errors)} unreadable" if errors else ""))
     for e in errors:
@@ -165,6 +172,8 @@ def detect(argv: Sequence[str]) -> int:
     parser.add_argument("--iou", type=float, default=IOU_THRESHOLD, help="NMS IoU (default %(default)s)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--draw", default=None, help="also write each image with its detections drawn here")
+    parser.add_argument("--montage", default=None, help="also write the first frames, drawn, as one grid image")
+    parser.add_argument("--montage-frames", type=int, default=9, help="frames in the montage (default %(default)s)")
     parser.add_argument("--no-progress", action="store_true")
     return _detect(parser.parse_args(argv))
 

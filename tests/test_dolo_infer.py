@@ -160,7 +160,8 @@ def test_detect_cli_writes_the_documented_schema_and_reports_bad_images(models, 
     broken.write_bytes(b"not a jpeg")
     out = tmp_path / "preds.json"
     res = _cli("detect", "--model", str(models["ce"][2]), str(images), str(broken), "-o", str(out), "--conf",
-               "0.001", "--draw", str(tmp_path / "drawn"), "--no-progress")
+               "0.001", "--draw", str(tmp_path / "drawn"), "--montage", str(tmp_path / "m.jpg"), "--montage-frames",
+               "4", "--no-progress")
     assert res.returncode == 0, res.stderr
     doc = msgspec.json.decode(out.read_bytes(), type=schema.Predictions, strict=True)
     assert len(doc.images) == len(list(images.iterdir()))
@@ -174,6 +175,8 @@ def test_detect_cli_writes_the_documented_schema_and_reports_bad_images(models, 
             assert sum(d.distance_probs) == pytest.approx(1, abs=1e-4) and len(d.rotation_probs) == 5
             assert d.distance_m > 0 and -math.pi <= d.yaw_rad <= math.pi
     assert len(list((tmp_path / "drawn").iterdir())) == len(doc.images)
+    grid = read_rgb(tmp_path / "m.jpg")
+    assert grid.shape[1] == 3 * 426 and grid.shape[0] == 2 * 320  # 4 frames in rows of 3, 640x480 at 426 wide
 
 
 def test_detect_cli_names_a_missing_model_or_image(models, tmp_path):

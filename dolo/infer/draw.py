@@ -31,3 +31,16 @@ def draw_detections(image_rgb: np.ndarray, detections: Sequence[Detection]) -> n
             cv2.putText(out, text, (x0 + 1, y), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
             y += 13
     return out
+
+
+def montage(images: Sequence[np.ndarray], columns: int = 3, width: int = 426) -> np.ndarray:
+    """RGB frames in a grid, each scaled to ``width`` px wide (a README picture of several detections)."""
+    if not images:
+        raise ValueError("no frames for a montage")
+    tiles = [cv2.resize(im, (width, int(round(im.shape[0] * width / im.shape[1]))), interpolation=cv2.INTER_AREA)
+             for im in images]
+    h = max(t.shape[0] for t in tiles)
+    tiles = [np.pad(t, ((0, h - t.shape[0]), (0, 0), (0, 0))) for t in tiles]
+    tiles += [np.zeros_like(tiles[0])] * (-len(tiles) % columns)
+    rows = [np.concatenate(tiles[i:i + columns], 1) for i in range(0, len(tiles), columns)]
+    return np.concatenate(rows, 0)
