@@ -257,8 +257,6 @@ def _input_hw(text: str) -> tuple[int, int]:
 
 def train(argv: Sequence[str]) -> int:
     """The `train` subcommand: train DOLO on an exported dataset into OUT (last.pt, metrics.jsonl)."""
-    from dolo.train import trainer  # torch loads only for this subcommand
-
     parser = argparse.ArgumentParser(prog="duckiefollow dolo train",
                                      description="train DOLO; rerunning the same command continues from OUT/last.pt")
     parser.add_argument("--data", required=True, help="dataset folder (with yolo/train, optionally yolo/val)")
@@ -279,21 +277,20 @@ def train(argv: Sequence[str]) -> int:
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default %(default)s)")
     parser.add_argument("--resume", action="store_true", help="require OUT/last.pt and continue from it")
     parser.add_argument("--no-progress", action="store_true")
-    a = parser.parse_args(argv)
+    return _train(parser.parse_args(argv))
+
+
+@cli_model.handle_errors("duckiefollow dolo train",
+                on_interrupt=lambda a: f"rerun the same command to continue from {Path(a.out) / 'last.pt'}")
+def _train(a: argparse.Namespace) -> int:
+    from dolo.train import trainer  # torch loads only for this subcommand
+
     args = trainer.TrainArgs(data=a.data, out=a.out, size=a.size, ordinal=a.ordinal, epochs=a.epochs, batch=a.batch,
                              lr=a.lr, input_hw=a.input, seed=a.seed, init=a.init, freeze_backbone=a.freeze_backbone,
                              boxes_only=a.boxes_only, ordinal_weight=a.ordinal_weight, workers=a.workers,
                              threads=a.threads, resume=a.resume,
                              progress=not a.no_progress)
-    try:
-        trainer.train(args)
-    except (trainer.TrainError, ValueError) as err:
-        print(f"duckiefollow dolo train: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"\ninterrupted; rerun the same command to continue from {Path(a.out) / trainer.CHECKPOINT}",
-              file=sys.stderr)
-        return 130
+    trainer.train(args)
     print(f"{a.out}: {trainer.CHECKPOINT} and {trainer.METRICS} written")
     return 0
 

@@ -19,8 +19,9 @@ from typing import Callable, Sequence
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
 
 
-def _cli(prog: str) -> Callable:
-    """Runs a subcommand: a known problem is one line naming it (exit 2), Ctrl-C is exit 130."""
+def handle_errors(prog: str, on_interrupt: Callable[[argparse.Namespace], str] | None = None) -> Callable:
+    """Runs a subcommand: a known problem is one line naming it (exit 2), Ctrl-C is exit 130 (with
+    ``on_interrupt(args)``'s advice, if given)."""
 
     def wrap(fn: Callable[[argparse.Namespace], int]) -> Callable:
         @functools.wraps(fn)
@@ -40,7 +41,8 @@ def _cli(prog: str) -> Callable:
                 print(f"{prog}: {err}", file=sys.stderr)
                 return 2
             except KeyboardInterrupt:
-                print(f"\n{prog}: interrupted", file=sys.stderr)
+                advice = f"; {on_interrupt(args)}" if on_interrupt else ""
+                print(f"\n{prog}: interrupted{advice}", file=sys.stderr)
                 return 130
 
         return run
@@ -48,7 +50,7 @@ def _cli(prog: str) -> Callable:
     return wrap
 
 
-@_cli("duckiefollow dolo export")
+@handle_errors("duckiefollow dolo export")
 def _export(a: argparse.Namespace) -> int:
     from dolo.train.export import export_checkpoint
 
@@ -68,7 +70,7 @@ def export(argv: Sequence[str]) -> int:
     return _export(parser.parse_args(argv))
 
 
-@_cli("duckiefollow dolo eval")
+@handle_errors("duckiefollow dolo eval")
 def _eval(a: argparse.Namespace) -> int:
     from dolo.evaluate.run import evaluate_model
 
@@ -113,7 +115,7 @@ def image_paths(inputs: Sequence[str]) -> list[Path]:
     return out
 
 
-@_cli("duckiefollow dolo detect")
+@handle_errors("duckiefollow dolo detect")
 def _detect(a: argparse.Namespace) -> int:
     import cv2
     import msgspec
@@ -178,7 +180,7 @@ def detect(argv: Sequence[str]) -> int:
     return _detect(parser.parse_args(argv))
 
 
-@_cli("duckiefollow dolo table3")
+@handle_errors("duckiefollow dolo table3")
 def _table3(a: argparse.Namespace) -> int:
     from dolo.evaluate.table3 import parse_row, table3_markdown
 

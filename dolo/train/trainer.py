@@ -107,6 +107,14 @@ def _check_data(args: TrainArgs) -> None:
         raise TrainError(f"no train split at {train_dir} (export the dataset first: duckiefollow dolo dataset)")
 
 
+def _loader(args: TrainArgs, split: str):
+    """The split's loader; a broken export (missing files, labels out of step) is a TrainError naming it."""
+    try:
+        return make_loader(Path(args.data), split, args.batch, tuple(args.input_hw), args.seed, args.workers)
+    except (FileNotFoundError, ValueError) as err:
+        raise TrainError(f"the {split} split of {args.data} cannot be read: {err}") from err
+
+
 def _config_mismatch(saved: dict, wanted: dict) -> Optional[str]:
     for key in sorted(set(saved) | set(wanted)):
         if saved.get(key) != wanted.get(key):
@@ -185,10 +193,8 @@ def train(args: TrainArgs, stop_after: Optional[int] = None) -> list[dict]:
         params = list(model.parameters())
     optimiser = torch.optim.AdamW(param_groups(params, loss_fn, args.lr), lr=args.lr)
 
-    train_loader = make_loader(Path(args.data), "train", args.batch, tuple(args.input_hw), args.seed, args.workers)
-    val_loader = None
-    if split_dir(Path(args.data), "val").is_dir():
-        val_loader = make_loader(Path(args.data), "val", args.batch, tuple(args.input_hw), args.seed, args.workers)
+    train_loader = _loader(args, "train")
+    val_loader = _loader(args, "val") if split_dir(Path(args.data), "val").is_dir() else None
     nb = len(train_loader)
     if nb == 0:
         raise TrainError(f"the train split at {split_dir(Path(args.data), 'train')} has no images")
