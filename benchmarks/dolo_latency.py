@@ -11,6 +11,9 @@ counted. The target (issue 12): total p50 <= 10 ms with 1 intra-op thread on the
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import platform
 import sys
 from pathlib import Path
 
@@ -31,6 +34,7 @@ def main(argv=None) -> int:
     parser.add_argument("--images", default=str(DEFAULT_IMAGES), help="folder searched for *.jpg / *.png")
     parser.add_argument("--frames", type=int, default=500)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", default=None, help="also write the figures here (for `dolo card --latency`)")
     a = parser.parse_args(argv)
     paths = sorted(p for p in Path(a.images).rglob("*") if p.suffix.lower() in (".jpg", ".png"))[:200]
     if not paths:
@@ -57,6 +61,12 @@ def main(argv=None) -> int:
         print(f"{name:<12} {np.percentile(v, 50):8.2f} {np.percentile(v, 95):8.2f} {v.mean():8.2f}")
     p50 = float(np.percentile(stages["total"], 50))
     print(f"target total p50 <= 10 ms: {'met' if p50 <= 10.0 else 'MISSED'} ({p50:.2f} ms)")
+    if a.json:
+        figures = {name: {f"p{q}_ms": round(float(np.percentile(v, q)), 3) for q in (50, 95)}
+                   for name, v in stages.items()}
+        doc = {"threads": a.threads, "frames": a.frames, "input_hw": [h, w], "stages": figures,
+               "machine": platform.processor() or platform.machine(), "cpus": os.cpu_count()}
+        Path(a.json).write_text(json.dumps(doc, indent=1) + "\n")
     return 0
 
 

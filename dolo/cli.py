@@ -300,7 +300,8 @@ SUBCOMMANDS = {"dataset": (dataset, "render and label the DOLO dataset in the si
                "export": (cli_model.export, "a training checkpoint to ONNX with metadata"),
                "eval": (cli_model.evaluate, "score an exported model on dataset splits (Table III)"),
                "detect": (cli_model.detect, "run an exported model on images, write predictions JSON"),
-               "table3": (cli_model.table3, "our Table III from eval results, beside the paper's")}
+               "table3": (cli_model.table3, "our Table III from eval results, beside the paper's"),
+               "card": (cli_model.card, "a shipped model's card (models/dolo.json): metadata, metrics, latency")}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -4,6 +4,7 @@
     duckiefollow dolo eval --model models/dolo.onnx --data runs/dolo_full -o runs/dolo_eval/NAME
     duckiefollow dolo detect --model models/dolo.onnx frame.jpg frames/ -o preds.json [--draw DIR]
     duckiefollow dolo table3 --row "ours=runs/dolo_eval/NAME" ... -o docs/dolo_table3.md
+    duckiefollow dolo card --model models/dolo.onnx --eval NAME=runs/dolo_eval/NAME ... -o models/dolo.json
 
 export needs the train extra (torch, onnx); eval and detect run on onnxruntime alone.
 """
@@ -200,3 +201,27 @@ def table3(argv: Sequence[str]) -> int:
     parser.add_argument("--row", action="append", required=True, help="LABEL=EVAL_DIR_OR_JSON, in table order")
     parser.add_argument("-o", "--output", default=None, help="markdown file (default: print)")
     return _table3(parser.parse_args(argv))
+
+
+@handle_errors("duckiefollow dolo card")
+def _card(a: argparse.Namespace) -> int:
+    import json
+
+    from dolo.evaluate.card import build_card
+    from dolo.evaluate.table3 import parse_row
+
+    card = build_card(Path(a.model), [parse_row(r) for r in a.eval], Path(a.latency) if a.latency else None)
+    Path(a.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(a.output).write_text(json.dumps(card, indent=1) + "\n")
+    print(f"{a.output}: {len(card['metrics'])} evaluated splits")
+    return 0
+
+
+def card(argv: Sequence[str]) -> int:
+    parser = argparse.ArgumentParser(prog="duckiefollow dolo card",
+                                     description="a model's card: its metadata, metrics and latency as JSON")
+    parser.add_argument("--model", required=True)
+    parser.add_argument("--eval", action="append", required=True, help="NAME=EVAL_DIR_OR_JSON (repeat)")
+    parser.add_argument("--latency", default=None, help="benchmarks/dolo_latency.py --json output")
+    parser.add_argument("-o", "--output", required=True)
+    return _card(parser.parse_args(argv))

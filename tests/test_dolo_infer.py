@@ -214,3 +214,22 @@ def test_eval_cli_writes_metrics_plots_and_a_table3(models, tmp_path):
     assert "### train" in text and "paper: CLL, 50 epochs" in text and "| tiny |" in text
     res = _cli("table3", "--row", f"x={tmp_path / 'none'}")
     assert res.returncode == 2 and "no evaluation at" in res.stderr
+
+
+def test_card_gathers_metadata_metrics_and_latency(models, tmp_path):
+    out = tmp_path / "eval"
+    assert _cli("eval", "--model", str(models["ce"][2]), "--data", str(models["data"]), "--splits", "val", "-o",
+                str(out), "--no-progress").returncode == 0
+    latency = tmp_path / "latency.json"
+    res = subprocess.run([sys.executable, "benchmarks/dolo_latency.py", "--model", str(models["ce"][2]), "--frames",
+                          "5", "--json", str(latency)], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert "p50" in res.stdout and "target total p50 <= 10 ms" in res.stdout
+    card_path = tmp_path / "dolo.json"
+    res = _cli("card", "--model", str(models["ce"][2]), "--eval", f"sample={out}", "--latency", str(latency), "-o",
+               str(card_path))
+    assert res.returncode == 0, res.stderr
+    card = json.loads(card_path.read_text())
+    assert set(card["metrics"]) == {"sample/val"} and "confusion" not in card["metrics"]["sample/val"]["rotation_bin"]
+    assert card["training"]["commands"] and len(card["sha256"]) == 64
+    assert card["latency"]["stages"]["total"]["p50_ms"] > 0
