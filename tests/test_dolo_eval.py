@@ -93,3 +93,14 @@ def test_bins_and_angles_are_tallied_from_matched_pairs():
     assert report["rotation_bin"]["recall"] == 0.5
     assert report["yaw_error_deg"]["n"] == 2 and report["yaw_error_deg"]["p90"] == pytest.approx(18.0, abs=0.01)
     assert report["distance_error_m"]["all"]["median"] == pytest.approx(0.1)
+
+
+def test_a_ranged_tally_keeps_only_the_near_pairs():
+    truth = _truth(0, [(0, 0, 100, 100), (200, 0, 300, 100)], [0, 0], rot_bins=[0, 4])
+    truth.rows[1, 7] = 1.5  # the second object is 1.5 m away
+    dets = [_det((0, 0, 100, 100), rot_bin=0), _det((200, 0, 300, 100), rot_bin=2)]
+    near = MatchTally(max_distance_m=1.0)
+    near.add(truth, dets)
+    report = near.report()
+    assert report["rotation_bin"]["precision"] == 1.0 and report["rotation_bin"]["recall"] == 1.0
+    assert report["yaw_error_deg"]["n"] == 1

@@ -14,14 +14,18 @@ from typing import Optional, Sequence
 from dolo.infer.detector import Detector
 
 HEADLINE = ("map50", "map50_95", "class", "distance_bin", "rotation_bin", "distance_error_m", "yaw_error_deg",
-            "bearing_error_deg", "markerless_duckiebots", "images", "true_boxes")
+            "bearing_error_deg", "markerless_duckiebots", "within_1m", "images", "true_boxes")
 
 
 def _headline(row: dict) -> dict:
     out = {k: row[k] for k in HEADLINE if k in row}
-    for key in ("distance_bin", "rotation_bin"):
-        if key in out:
-            out[key] = {k: v for k, v in out[key].items() if k != "confusion"}
+    def drop_confusion(d: dict) -> dict:
+        return {k: ({kk: vv for kk, vv in v.items() if kk != "confusion"} if k.endswith("_bin") else v)
+                for k, v in d.items()}
+
+    out = drop_confusion(out)
+    if "within_1m" in out:
+        out["within_1m"] = drop_confusion(out["within_1m"])
     return out
 
 

@@ -95,6 +95,9 @@ class MatchTally:
     dist_err_1m: list = field(default_factory=list)
     yaw_err: list = field(default_factory=list)
     bearing_err: list = field(default_factory=list)
+    # Pairs whose true distance is beyond this are not tallied (None: all). Class P/R still count every box;
+    # a ranged tally is for the bins and errors in the follower's working range.
+    max_distance_m: float | None = None
 
     def add(self, truth: ImageTruth, dets: list, class_id: int | None = None) -> None:
         """One image; ``class_id`` restricts the tally to one class."""
@@ -107,6 +110,8 @@ class MatchTally:
         for i, j in match_image(truth, dets):
             self.matched += 1
             d, row = dets[i], truth.rows[j]
+            if self.max_distance_m is not None and not row[C["distance_m"]] <= self.max_distance_m:
+                continue
             true_dist_bin, true_rot_bin = int(row[C["distance_bin"]]), int(row[C["rotation_bin"]])
             if true_dist_bin >= 0:
                 self.dist_confusion[true_dist_bin, d.distance_bin] += 1

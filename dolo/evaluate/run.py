@@ -20,6 +20,7 @@ from dolo.evaluate.matching import IOU_MATCH, MatchTally, match_image
 from dolo.infer.detector import CONF_THRESHOLD, EVAL_CONF_THRESHOLD, Detector, read_rgb
 
 DEFAULT_SPLITS = ("test", "test_map")
+WORKING_RANGE_M = 1.0  # the follower's working range: the bins and errors are also given for objects this near
 
 
 def markerless_recall(truths, low: dict) -> dict:
@@ -40,15 +41,20 @@ def _split_rows(truths, low: dict, names: Sequence[str]) -> dict:
     ids = [t.image_id for t in truths]
     row = coco.coco_map(truths, low, names, ids)
     tally = MatchTally()
+    near = MatchTally(max_distance_m=WORKING_RANGE_M)
     per_class = {name: MatchTally() for name in names}
     for t in truths:
         operating = [d for d in low[t.image_id] if d.score >= CONF_THRESHOLD]
         tally.add(t, operating)
+        near.add(t, operating)
         for c, name in enumerate(names):
             per_class[name].add(t, operating, class_id=c)
     out = {"images": len(truths), "map50": row["map50"], "map50_95": row["map50_95"], **tally.report()}
     out["per_class"] = {name: {**row["per_class"][name], **per_class[name].report()} for name in names}
     out["markerless_duckiebots"] = markerless_recall(truths, low)
+    near_report = near.report()
+    out["within_1m"] = {k: near_report[k] for k in ("distance_bin", "rotation_bin", "yaw_error_deg",
+                                                     "bearing_error_deg")}
     return out, row["pr_curves"]
 
 
@@ -121,6 +127,10 @@ def report_markdown(doc: dict) -> str:
                   _table("rows", [("all", metric_cells(row))]
                          + [(name, metric_cells(r)) for name, r in row["per_class"].items()]
                          + [(m, metric_cells(r)) for m, r in row["per_map"].items()]), "",
+                  f"Within {WORKING_RANGE_M:g} m: distance bin P/R {_f(row['within_1m']['distance_bin']['precision'])}/"
+                  f"{_f(row['within_1m']['distance_bin']['recall'])}, rotation bin P/R "
+                  f"{_f(row['within_1m']['rotation_bin']['precision'])}/{_f(row['within_1m']['rotation_bin']['recall'])}"
+                  f", yaw error median {_f(row['within_1m']['yaw_error_deg']['median'], 1)}°. "
                   f"Markerless duckiebots: recall {_f(row['markerless_duckiebots']['recall'])} of "
                   f"{row['markerless_duckiebots']['true_boxes']}. "
                   f"Bearing error median {_f(row['bearing_error_deg']['median'], 2)}°; distance error median "
