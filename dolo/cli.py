@@ -255,6 +255,14 @@ def _input_hw(text: str) -> tuple[int, int]:
     return h, w
 
 
+def _weights(text: str) -> dict:
+    try:
+        pairs = [item.split("=") for item in text.split(",") if item.strip()]
+        return {name.strip(): float(value) for name, value in pairs}
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--loss-weights takes NAME=W,NAME=W, e.g. obj=0.5,rot=0.05, not {text!r}")
+
+
 def train(argv: Sequence[str]) -> int:
     """The `train` subcommand: train DOLO on an exported dataset into OUT (last.pt, metrics.jsonl)."""
     parser = argparse.ArgumentParser(prog="duckiefollow dolo train",
@@ -273,6 +281,8 @@ def train(argv: Sequence[str]) -> int:
     parser.add_argument("--boxes-only", action="store_true", help="zero the ordinal and continuous loss terms")
     parser.add_argument("--ordinal-weight", type=float, default=None,
                         help="loss weight of the distance and rotation bins (default: Table II's, CE 0.1, CLL 0.001)")
+    parser.add_argument("--loss-weights", type=_weights, default=None, metavar="NAME=W,...",
+                        help="override loss weights by name: box, obj, cls, dist, rot, dist_m, yaw")
     parser.add_argument("--workers", type=int, default=0)
     parser.add_argument("--threads", type=int, default=2, help="torch threads (default %(default)s)")
     parser.add_argument("--resume", action="store_true", help="require OUT/last.pt and continue from it")
@@ -287,7 +297,8 @@ def _train(a: argparse.Namespace) -> int:
 
     args = trainer.TrainArgs(data=a.data, out=a.out, size=a.size, ordinal=a.ordinal, epochs=a.epochs, batch=a.batch,
                              lr=a.lr, input_hw=a.input, seed=a.seed, init=a.init, freeze_backbone=a.freeze_backbone,
-                             boxes_only=a.boxes_only, ordinal_weight=a.ordinal_weight, workers=a.workers,
+                             boxes_only=a.boxes_only, ordinal_weight=a.ordinal_weight, loss_weights=a.loss_weights,
+                             workers=a.workers,
                              threads=a.threads, resume=a.resume,
                              progress=not a.no_progress)
     trainer.train(args)

@@ -233,3 +233,9 @@ def test_card_gathers_metadata_metrics_and_latency(models, tmp_path):
     assert set(card["metrics"]) == {"sample/val"} and "confusion" not in card["metrics"]["sample/val"]["rotation_bin"]
     assert card["training"]["commands"] and len(card["sha256"]) == 64
     assert card["latency"]["stages"]["total"]["p50_ms"] > 0
+
+
+def test_train_command_writes_loss_weights_as_the_cli_takes_them():
+    args = trainer.TrainArgs(data="d", out="o", loss_weights={"obj": 0.5, "rot": 0.05})
+    assert train_command(vars(args)).endswith("--loss-weights obj=0.5,rot=0.05")
+

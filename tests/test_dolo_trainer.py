@@ -142,3 +142,9 @@ def test_init_from_another_config_names_the_field(exported, tmp_path, two_epochs
         trainer.train(_args(exported, tmp_path / "n", size="n", epochs=1, init=str(full_out / trainer.CHECKPOINT)))
     with pytest.raises(trainer.TrainError, match="does not exist"):
         trainer.train(_args(exported, tmp_path / "x", epochs=1, init=str(tmp_path / "none.pt")))
+
+
+def test_unknown_loss_weight_is_refused_by_name(exported, tmp_path):
+    with pytest.raises(trainer.TrainError, match="unknown loss weight.*bogus"):
+        trainer.train(_args(exported, tmp_path / "w", loss_weights={"bogus": 1.0}))
+

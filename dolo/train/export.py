@@ -26,7 +26,7 @@ OPSET = 17
 _FLAGS = (("data", "--data"), ("out", "--out"), ("size", "--size"), ("ordinal", "--ordinal"), ("epochs", "--epochs"),
           ("batch", "--batch"), ("lr", "--lr"), ("input_hw", "--input"), ("seed", "--seed"), ("init", "--init"),
           ("freeze_backbone", "--freeze-backbone"), ("boxes_only", "--boxes-only"),
-          ("ordinal_weight", "--ordinal-weight"), ("threads", "--threads"))
+          ("ordinal_weight", "--ordinal-weight"), ("loss_weights", "--loss-weights"), ("threads", "--threads"))
 
 
 def train_command(args: dict) -> str:
@@ -47,6 +47,8 @@ def train_command(args: dict) -> str:
             words.append(flag)
         elif name == "input_hw":
             words += [flag, f"{value[0]}x{value[1]}"]
+        elif name == "loss_weights":
+            words += [flag, ",".join(f"{k}={v:g}" for k, v in value.items())]
         else:
             words += [flag, str(value)]
     return shlex.join(words)

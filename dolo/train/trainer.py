@@ -41,7 +41,7 @@ METRICS = "metrics.jsonl"
 # Args that change what is trained; a resume with any of them different is refused. (workers, threads,
 # progress and resume itself only change how fast or how visibly it runs.)
 RUN_FIELDS = ("data", "size", "ordinal", "epochs", "batch", "lr", "input_hw", "seed", "init", "freeze_backbone",
-              "boxes_only", "ordinal_weight")
+              "boxes_only", "ordinal_weight", "loss_weights")
 
 
 class TrainError(Exception):
@@ -64,6 +64,8 @@ class TrainArgs:
     boxes_only: bool = False
     # w4 = w5 for the distance and rotation bins; None: Table II's for the head (CE 0.1, CLL 0.001)
     ordinal_weight: Optional[float] = None
+    # Any LossWeights field by name, over the head's defaults (and over ordinal_weight), e.g. {"obj": 0.5}
+    loss_weights: Optional[dict] = None
     workers: int = 0
     threads: int = 2
     resume: bool = False
@@ -181,7 +183,12 @@ def train(args: TrainArgs, stop_after: Optional[int] = None) -> list[dict]:
     if args.init and resume_state is None:
         _load_init(model, args.init)
     overrides = {} if args.ordinal_weight is None else {"dist": args.ordinal_weight, "rot": args.ordinal_weight}
-    weights = LossWeights.for_head(args.ordinal, **overrides)
+    overrides.update(args.loss_weights or {})
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(LossWeights)}
+    if unknown:
+        raise TrainError(f"unknown loss weight(s) {', '.join(sorted(unknown))}; "
+                         f"known: {', '.join(f.name for f in dataclasses.fields(LossWeights))}")
+    weights = dataclasses.replace(LossWeights.for_head(args.ordinal), **overrides)
     if args.boxes_only:  # domain adaptation on boxes only: no ordinal or continuous supervision
         weights = dataclasses.replace(weights, dist=0.0, rot=0.0, dist_m=0.0, yaw=0.0)
     loss_fn = DoloLoss.for_model_config(cfg, weights=weights)
