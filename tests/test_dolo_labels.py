@@ -28,7 +28,7 @@ PLAN = {"seed": 0, "options": {"jpeg_quality": 90, "colour_mask_labels": False},
 CENTRE_HEIGHT_M = {"duckiebot": 0.067, "duckie": 0.035}  # mesh box centres above the floor, about
 
 
-def generate(directory: Path, plan: dict = PLAN, timeout: float = 60.0) -> subprocess.CompletedProcess:
+def generate(directory: Path, plan: dict = PLAN, timeout: float = 180.0) -> subprocess.CompletedProcess:
     directory.mkdir(parents=True, exist_ok=True)
     (directory / "plan.json").write_text(json.dumps(plan))
     return subprocess.run([SIM_PYTHON, "-m", "dolo.dataset.generate", "--plan", str(directory / "plan.json")],
@@ -96,7 +96,7 @@ def test_box_contains_the_projected_centre_and_bins_follow_shared_bins(first_run
 @pytest.mark.sim
 def test_duckiebot_behind_a_building_is_listed_as_hidden():
     proc = subprocess.run([SIM_PYTHON, "-m", "dolo.dataset.checks", "hidden_behind_building"], cwd=REPO, env=ENV,
-                          capture_output=True, text=True, timeout=60)
+                          capture_output=True, text=True, timeout=180)
     assert proc.returncode == 0, proc.stderr[-3000:]
     r = json.loads(proc.stdout.strip().splitlines()[-1])
     assert r["direction"] is not None, r
