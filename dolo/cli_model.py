@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp")
+SHIPPED_MODEL = Path(__file__).resolve().parents[1] / "models" / "dolo.onnx"  # found from any working directory
 
 
 def handle_errors(prog: str, on_interrupt: Callable[[argparse.Namespace], str] | None = None) -> Callable:
@@ -169,7 +170,7 @@ def detect(argv: Sequence[str]) -> int:
     parser = argparse.ArgumentParser(prog="duckiefollow dolo detect",
                                      description="run an exported DOLO model on images (onnxruntime only)")
     parser.add_argument("inputs", nargs="+", metavar="IMAGE_OR_DIR")
-    parser.add_argument("--model", default="models/dolo.onnx", help="default %(default)s")
+    parser.add_argument("--model", default=str(SHIPPED_MODEL), help="default: the shipped models/dolo.onnx")
     parser.add_argument("-o", "--output", required=True, help="predictions JSON (docs/dolo.md has its schema)")
     parser.add_argument("--conf", type=float, default=CONF_THRESHOLD, help="score threshold (default %(default)s)")
     parser.add_argument("--iou", type=float, default=IOU_THRESHOLD, help="NMS IoU (default %(default)s)")
