@@ -93,6 +93,8 @@ def test_bins_and_angles_are_tallied_from_matched_pairs():
     assert report["rotation_bin"]["recall"] == 0.5
     assert report["yaw_error_deg"]["n"] == 2 and report["yaw_error_deg"]["p90"] == pytest.approx(18.0, abs=0.01)
     assert report["distance_error_m"]["all"]["median"] == pytest.approx(0.1)
+    # read off the continuous heads: 0.5 m is medium (bin 2, not the true 1) and 0.7 m is far (bin 3, right)
+    assert report["bins_from_continuous"]["distance"] == {"precision": 0.5, "recall": 0.5}
 
 
 def test_a_ranged_tally_keeps_only_the_near_pairs():

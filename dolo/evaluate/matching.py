@@ -8,6 +8,8 @@ How (this is the definition our Table III uses):
 - Bins: over the matched pairs whose true bin is known, the 5x5 confusion matrix (rows true, columns
   predicted); P and R are macro averages over the bins that occur in the truth (a bin never predicted
   has precision 0), as scikit-learn's ``average="macro"`` over the labels present.
+- The bins are also read off the continuous heads (``shared.bins`` of the predicted metres and yaw) and
+  scored the same way, to show which a tracker should trust.
 - Continuous errors over the matched pairs with a known truth: |distance| (m), and the wrapped
   angle difference for yaw and bearing (degrees); medians and 90th percentiles.
 """
@@ -21,6 +23,7 @@ import numpy as np
 
 from dolo.evaluate.groundtruth import ImageTruth
 from dolo.train import augment
+from shared import bins
 
 IOU_MATCH = 0.5
 N_BINS = 5
@@ -91,6 +94,9 @@ class MatchTally:
     matched: int = 0
     dist_confusion: np.ndarray = field(default_factory=lambda: np.zeros((N_BINS, N_BINS), dtype=int))
     rot_confusion: np.ndarray = field(default_factory=lambda: np.zeros((N_BINS, N_BINS), dtype=int))
+    # The same bins read off the continuous heads (shared.bins of distance_m and yaw_rad), to compare.
+    dist_from_metres: np.ndarray = field(default_factory=lambda: np.zeros((N_BINS, N_BINS), dtype=int))
+    rot_from_yaw: np.ndarray = field(default_factory=lambda: np.zeros((N_BINS, N_BINS), dtype=int))
     dist_err: list = field(default_factory=list)
     dist_err_1m: list = field(default_factory=list)
     yaw_err: list = field(default_factory=list)
@@ -115,8 +121,10 @@ class MatchTally:
             true_dist_bin, true_rot_bin = int(row[C["distance_bin"]]), int(row[C["rotation_bin"]])
             if true_dist_bin >= 0:
                 self.dist_confusion[true_dist_bin, d.distance_bin] += 1
+                self.dist_from_metres[true_dist_bin, bins.distance_bin(d.distance_m)] += 1
             if true_rot_bin >= 0:
                 self.rot_confusion[true_rot_bin, d.rotation_bin] += 1
+                self.rot_from_yaw[true_rot_bin, bins.rotation_bin(d.yaw_rad)] += 1
             true_dist = row[C["distance_m"]]
             if math.isfinite(true_dist):
                 err = abs(d.distance_m - true_dist)
@@ -137,10 +145,16 @@ class MatchTally:
             "distance_bin": {"precision": _round(dp), "recall": _round(dr),
                              "confusion": self.dist_confusion.tolist()},
             "rotation_bin": {"precision": _round(rp), "recall": _round(rr), "confusion": self.rot_confusion.tolist()},
+            "bins_from_continuous": {"distance": _pr(self.dist_from_metres), "rotation": _pr(self.rot_from_yaw)},
             "distance_error_m": {"within_1m": _summary(self.dist_err_1m), "all": _summary(self.dist_err)},
             "yaw_error_deg": _summary(self.yaw_err),
             "bearing_error_deg": _summary(self.bearing_err),
         }
+
+
+def _pr(confusion: np.ndarray) -> dict:
+    p, r = macro_pr(confusion)
+    return {"precision": _round(p), "recall": _round(r)}
 
 
 def _ratio(a: int, b: int):

@@ -53,8 +53,8 @@ def _split_rows(truths, low: dict, names: Sequence[str]) -> dict:
     out["per_class"] = {name: {**row["per_class"][name], **per_class[name].report()} for name in names}
     out["markerless_duckiebots"] = markerless_recall(truths, low)
     near_report = near.report()
-    out["within_1m"] = {k: near_report[k] for k in ("distance_bin", "rotation_bin", "yaw_error_deg",
-                                                     "bearing_error_deg")}
+    out["within_1m"] = {k: near_report[k] for k in ("distance_bin", "rotation_bin", "bins_from_continuous",
+                                                     "yaw_error_deg", "bearing_error_deg")}
     return out, row["pr_curves"]
 
 
@@ -131,6 +131,11 @@ def report_markdown(doc: dict) -> str:
                   f"{_f(row['within_1m']['distance_bin']['recall'])}, rotation bin P/R "
                   f"{_f(row['within_1m']['rotation_bin']['precision'])}/{_f(row['within_1m']['rotation_bin']['recall'])}"
                   f", yaw error median {_f(row['within_1m']['yaw_error_deg']['median'], 1)}°. "
+                  f"Bins read off the continuous heads: distance P/R "
+                  f"{_f(row['bins_from_continuous']['distance']['precision'])}/"
+                  f"{_f(row['bins_from_continuous']['distance']['recall'])}, rotation P/R "
+                  f"{_f(row['bins_from_continuous']['rotation']['precision'])}/"
+                  f"{_f(row['bins_from_continuous']['rotation']['recall'])}. "
                   f"Markerless duckiebots: recall {_f(row['markerless_duckiebots']['recall'])} of "
                   f"{row['markerless_duckiebots']['true_boxes']}. "
                   f"Bearing error median {_f(row['bearing_error_deg']['median'], 2)}°; distance error median "
