@@ -211,7 +211,7 @@ def test_eval_cli_writes_metrics_plots_and_a_table3(models, tmp_path):
     res = _cli("table3", "--row", f"tiny={out}", "-o", str(table))
     assert res.returncode == 0, res.stderr
     text = table.read_text()
-    assert "### train" in text and "paper: CLL, 50 epochs" in text and "| tiny |" in text
+    assert "### train (of " in text and "paper: CLL, 50 epochs" in text and "| tiny |" in text
     res = _cli("table3", "--row", f"x={tmp_path / 'none'}")
     assert res.returncode == 2 and "no evaluation at" in res.stderr
 

@@ -38,7 +38,8 @@ def table3_markdown(rows: Sequence[tuple[str, Path]]) -> str:
     header = "| model | " + " | ".join(TABLE_HEADER) + " |\n|" + "---|" * (len(TABLE_HEADER) + 1)
     parts = []
     for split in splits:
-        lines = [f"### {split}", "", header]
+        sources = sorted({doc["data"] for _, doc in docs if split in doc["splits"]})
+        lines = [f"### {split} (of {', '.join(sources)})", "", header]
         lines += [f"| {name} | " + " | ".join([*cells, "–", "–"]) + " |" for name, cells in PAPER_ROWS]
         for label, doc in docs:
             if split in doc["splits"]:
