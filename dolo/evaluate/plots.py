@@ -20,7 +20,10 @@ def pr_curves(curves: dict, per_class: dict, title: str, path: Path) -> Path:
         ax.plot(recall, precision, label=f"{name} AP50 {per_class[name]['map50']:.3f}")
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title=title)
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower left")
+    if curves:
+        ax.legend(loc="lower left")
+    else:
+        ax.text(0.5, 0.5, "no detections", ha="center", va="center", transform=ax.transAxes)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
