@@ -39,7 +39,13 @@ def drive(node, truths, images, proc, frames, v, omega, cmd=None):
     for _ in range(frames):
         truth = first(truths, proc).msg
         image = first(images, proc).msg
-        assert image.seq == truth.seq
+        # A subscriber declared just before the first frame can miss it (the sim then times out on that
+        # frame and moves on): catch the one that is behind up to the other, by seq.
+        while image.seq != truth.seq:
+            if image.seq < truth.seq:
+                image = first(images, proc).msg
+            else:
+                truth = first(truths, proc).msg
         seen.append((truth, image))
         cmds.put(cmd(truth.seq) if cmd else schema.Command(seq=truth.seq, stamp=truth.stamp, linear_mps=v,
                                                            angular_radps=omega, source="test"))
