@@ -289,3 +289,8 @@ def test_flip_moves_the_pixels_with_the_box():
     x0, x1 = int(round(cx - w / 2)), int(round(cx + w / 2))
     assert (x0, x1) == (49, 59) and fimg[10:20, x0:x1].min() == 255 and fimg[10:20].sum() == image[10:20].sum()
     assert flab[0, augment.COL["rotation_bin"]] == 4 and flab[0, augment.COL["distance_bin"]] == 1
+
+
+def test_for_head_overrides_any_weight_including_the_class_term():
+    w = LossWeights.for_head("clm", cls=0.05, obj=0.5)
+    assert (w.cls, w.obj, w.dist, w.rot) == (0.05, 0.5, 0.001, 0.001)

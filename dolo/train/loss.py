@@ -41,15 +41,14 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from dolo.model.config import DEFAULT_ANCHORS, DoloConfig
 from dolo.train.ordinal import NUM_BINS, make_head
 
 TARGET_COLUMNS = ("image_index", "class", "cx", "cy", "w", "h", "distance_bin", "rotation_bin",
                   "distance_m", "yaw_sin", "yaw_cos")
-STRIDES = (8, 16, 32)
-# YOLOv5's default anchors, input pixels, (w, h) per anchor, P3 / P4 / P5.
-ANCHORS = (((10, 13), (16, 30), (33, 23)),
-           ((30, 61), (62, 45), (59, 119)),
-           ((116, 90), (156, 198), (373, 326)))
+# The model's defaults (dolo.model.config), one definition: strides and YOLOv5's anchors, P3 / P4 / P5.
+STRIDES = DoloConfig.strides
+ANCHORS = DEFAULT_ANCHORS
 OBJ_BALANCE = (4.0, 1.0, 0.4)
 ANCHOR_RATIO = 4.0
 
@@ -76,10 +75,11 @@ class LossWeights:
     yaw: float = 0.05
 
     @classmethod
-    def for_head(cls, kind: str, **overrides) -> "LossWeights":
-        """Table II's defaults for ``"ce"`` (0.1 / 0.1) or ``"clm"``/``"cll"`` (0.001 / 0.001)."""
+    def for_head(klass, kind: str, **overrides) -> "LossWeights":
+        """Table II's defaults for ``"ce"`` (0.1 / 0.1) or ``"clm"``/``"cll"`` (0.001 / 0.001), then any
+        field by name (``klass``, not ``cls``, so that the class weight ``cls`` can be overridden too)."""
         ordinal = {"ce": 0.1, "clm": 0.001, "cll": 0.001}[kind.lower()]
-        return cls(**{"dist": ordinal, "rot": ordinal, **overrides})
+        return klass(**{"dist": ordinal, "rot": ordinal, **overrides})
 
 
 def bbox_ciou(box1: torch.Tensor, box2: torch.Tensor, eps: float = 1e-7) -> torch.Tensor:

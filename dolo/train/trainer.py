@@ -188,7 +188,7 @@ def train(args: TrainArgs, stop_after: Optional[int] = None) -> list[dict]:
     if unknown:
         raise TrainError(f"unknown loss weight(s) {', '.join(sorted(unknown))}; "
                          f"known: {', '.join(f.name for f in dataclasses.fields(LossWeights))}")
-    weights = dataclasses.replace(LossWeights.for_head(args.ordinal), **overrides)
+    weights = LossWeights.for_head(args.ordinal, **overrides)
     if args.boxes_only:  # domain adaptation on boxes only: no ordinal or continuous supervision
         weights = dataclasses.replace(weights, dist=0.0, rot=0.0, dist_m=0.0, yaw=0.0)
     loss_fn = DoloLoss.for_model_config(cfg, weights=weights)
