@@ -22,6 +22,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+from dolo.cli_model import image_paths  # noqa: E402
 from dolo.infer.detector import Detector, read_rgb  # noqa: E402
 
 WARMUP = 20
@@ -31,14 +32,15 @@ DEFAULT_IMAGES = REPO / "tests" / "data" / "dolo_sample" / "episodes"
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=str(REPO / "models" / "dolo.onnx"))
-    parser.add_argument("--images", default=str(DEFAULT_IMAGES), help="folder searched for *.jpg / *.png")
+    parser.add_argument("--images", default=str(DEFAULT_IMAGES), help="folder searched for images, recursively")
     parser.add_argument("--frames", type=int, default=500)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", default=None, help="also write the figures here (for `dolo card --latency`)")
     a = parser.parse_args(argv)
-    paths = sorted(p for p in Path(a.images).rglob("*") if p.suffix.lower() in (".jpg", ".png"))[:200]
-    if not paths:
-        print(f"no images under {a.images}", file=sys.stderr)
+    try:
+        paths = image_paths([a.images])[:200]
+    except FileNotFoundError as err:
+        print(err, file=sys.stderr)
         return 2
     frames = [read_rgb(p) for p in paths]
     detector = Detector(Path(a.model), threads=a.threads)

@@ -23,16 +23,16 @@ DEFAULT_SPLITS = ("test", "test_map")
 WORKING_RANGE_M = 1.0  # the follower's working range: the bins and errors are also given for objects this near
 
 
-def markerless_recall(truths, low: dict) -> dict:
-    """Recall of duckiebots without the ArUco marker (the ones only DOLO can see), at the operating point."""
+def markerless_recall(truths, operating: dict) -> dict:
+    """Recall of duckiebots without the ArUco marker (the ones only DOLO can see); ``operating``: image id ->
+    its detections at the operating point."""
     found = total = 0
     for t in truths:
         if t.has_marker is None:
             continue
         subset = (t.classes == 0) & ~t.has_marker
         total += int(subset.sum())
-        operating = [d for d in low[t.image_id] if d.score >= CONF_THRESHOLD]
-        found += sum(1 for _, j in match_image(t, operating) if subset[j])
+        found += sum(1 for _, j in match_image(t, operating[t.image_id]) if subset[j])
     return {"true_boxes": total, "recall": round(found / total, 4) if total else None}
 
 
@@ -43,15 +43,15 @@ def _split_rows(truths, low: dict, names: Sequence[str]) -> dict:
     tally = MatchTally()
     near = MatchTally(max_distance_m=WORKING_RANGE_M)
     per_class = {name: MatchTally() for name in names}
+    operating = {t.image_id: [d for d in low[t.image_id] if d.score >= CONF_THRESHOLD] for t in truths}
     for t in truths:
-        operating = [d for d in low[t.image_id] if d.score >= CONF_THRESHOLD]
-        tally.add(t, operating)
-        near.add(t, operating)
+        tally.add(t, operating[t.image_id])
+        near.add(t, operating[t.image_id])
         for c, name in enumerate(names):
-            per_class[name].add(t, operating, class_id=c)
+            per_class[name].add(t, operating[t.image_id], class_id=c)
     out = {"images": len(truths), "map50": row["map50"], "map50_95": row["map50_95"], **tally.report()}
     out["per_class"] = {name: {**row["per_class"][name], **per_class[name].report()} for name in names}
-    out["markerless_duckiebots"] = markerless_recall(truths, low)
+    out["markerless_duckiebots"] = markerless_recall(truths, operating)
     near_report = near.report()
     out["within_1m"] = {k: near_report[k] for k in ("distance_bin", "rotation_bin", "bins_from_continuous",
                                                      "yaw_error_deg", "bearing_error_deg")}
