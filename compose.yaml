@@ -25,6 +25,14 @@ services:
     environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
     depends_on: [router]
     restart: 'no'
+  dolo:
+    build: {context: ., dockerfile: docker/main.Dockerfile}
+    image: duckiefollow-main
+    command: [python, -m, services.tracker, dolo]
+    environment: {DUCKIEFOLLOW_CONNECT: 'tcp/router:7447', PYTHONUNBUFFERED: '1'}
+    depends_on: [router]
+    restart: 'no'
+    profiles: [dolo]
   planner:
     build: {context: ., dockerfile: docker/main.Dockerfile}
     image: duckiefollow-main

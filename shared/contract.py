@@ -31,5 +31,19 @@ class GapSpec:
         return abs(gap_m - self.target_m) <= self.band_m
 
 
+@dataclass(frozen=True)
+class LeaderBody:
+    """Where the marker sits on the leader, which is where every tracker measures the gap to.
+
+    A tracker that sees the whole robot (DOLO) estimates its centre and converts
+    to this point with the estimated heading, so ``Target.distance_m`` is the same
+    quantity for every tracker. The sim mounts the marker here.
+    """
+
+    centre_to_rear_m: float = 0.1015  # mesh-box centre to the marker plane, just behind the rear face (0.1005)
+    marker_height_m: float = 0.07  # the marker's centre above the floor
+
+
 LEADER_MARKER = MarkerSpec()
+LEADER_BODY = LeaderBody()
 FOLLOW_GAP = GapSpec()

@@ -90,6 +90,11 @@ TRACKER_TARGET = Topic(
     Rate("every frame (found or not)", per_frame=1.0),
     doc="The leader as one tracker sees it.",
 )
+TRACKER_OBJECTS = Topic(
+    "tracker.objects", ROOT + "/{robot}/tracker/{tracker}/objects", schema.Sightings,
+    Rate("every frame, by a detector", per_frame=1.0),
+    doc="Everything a detector saw: the leader, other duckiebots, duckies (obstacles).",
+)
 PLANNER_CMD = Topic(
     "planner.cmd", ROOT + "/{robot}/planner/cmd", schema.Command, EVERY_FRAME,
     doc="Speed and yaw rate answering a frame seq.",
@@ -109,7 +114,8 @@ SIM_EPISODE = Topic(
 )
 
 TOPICS: tuple[Topic, ...] = (
-    CAMERA_IMAGE, CAMERA_INFO, LANE, TRACKER_TARGET, PLANNER_CMD, PLANNER_STATE, SIM_TRUTH, SIM_EPISODE,
+    CAMERA_IMAGE, CAMERA_INFO, LANE, TRACKER_TARGET, TRACKER_OBJECTS, PLANNER_CMD, PLANNER_STATE, SIM_TRUTH,
+    SIM_EPISODE,
 )
 
 

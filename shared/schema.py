@@ -214,6 +214,52 @@ class Target(Stamped, kw_only=True):
     # bins itself; empty when the bins were computed from distance and yaw.
     distance_bin_probs: Annotated[list[Unit], msgspec.Meta(max_length=5)] = []
     rotation_bin_probs: Annotated[list[Unit], msgspec.Meta(max_length=5)] = []
+    # The tracker's own 1-sigma uncertainty of this measurement; 0: not stated (the
+    # planner's configured noise for this tracker is used). ``fuse`` weighs by these.
+    distance_sigma_m: NonNeg = 0.0
+    bearing_sigma_rad: NonNeg = 0.0
+    yaw_sigma_rad: NonNeg = 0.0
+    # Which leader this is, for a tracker that chooses among several robots in view:
+    # track_id counts the leaders it has locked on to (0: a tracker that does not
+    # associate, e.g. ArUco follows one marker id). track_event says what happened
+    # this frame: "acquired" (first lock), "switched" (a different robot than the
+    # last one), "lost" (the tracked one is gone; found is false), "" otherwise.
+    track_id: NonNegInt = 0
+    track_event: Literal["", "acquired", "switched", "lost"] = ""
+
+
+class Sighting(msgspec.Struct, kw_only=True):
+    """One object a detector saw: the leader, another duckiebot, a duckie.
+
+    Ground-plane position in the follower's camera frame: ``x_m`` ahead, ``y_m`` to
+    the left, of the object's centre (where the box's class says it stands).
+    """
+
+    label: str  # the detector's class: "duckiebot" | "duckie"
+    score: Unit
+    box: Box
+    distance_m: NonNeg  # ground plane, camera to the object's centre
+    bearing_rad: float
+    x_m: float
+    y_m: float
+    yaw_rad: float = 0.0
+    is_leader: bool = False
+
+    def __post_init__(self):
+        for name in ("distance_m", "bearing_rad", "x_m", "y_m", "yaw_rad"):
+            fault = _finite_fault(name, getattr(self, name))
+            if fault:
+                raise ValueError(fault)
+
+
+MAX_SIGHTINGS = 100  # a detector's own cap per image (COCO's maxDets)
+
+
+class Sightings(Stamped, kw_only=True):
+    """Everything one detector saw in one frame, published every frame (empty: nothing)."""
+
+    tracker: str
+    objects: Annotated[list[Sighting], msgspec.Meta(max_length=MAX_SIGHTINGS)] = []
 
 
 # --- control ----------------------------------------------------------------------
@@ -325,6 +371,7 @@ MESSAGE_TYPES: tuple[type[Message], ...] = (
     CameraInfo,
     LaneEstimate,
     Target,
+    Sightings,
     Command,
     PlannerState,
     GroundTruth,

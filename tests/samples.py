@@ -14,7 +14,13 @@ def examples() -> dict[str, schema.Message]:
                                             confidence=0.8, stop_line_distance_m=0.3),
         "Target": schema.Target(seq=7, tracker="aruco", found=True, distance_m=0.5, bearing_rad=0.1,
                                 yaw_rad=-0.2, distance_bin=2, rotation_bin=1, confidence=0.9, box=box,
-                                corners=[[1.0, 2.0], [3.0, 2.0], [3.0, 4.0], [1.0, 4.0]]),
+                                corners=[[1.0, 2.0], [3.0, 2.0], [3.0, 4.0], [1.0, 4.0]], distance_sigma_m=0.01,
+                                track_id=2, track_event="switched"),
+        "Sightings": schema.Sightings(seq=7, tracker="dolo", objects=[
+            schema.Sighting(label="duckiebot", score=0.9, box=box, distance_m=0.6, bearing_rad=0.1, x_m=0.6, y_m=0.06,
+                            is_leader=True),
+            schema.Sighting(label="duckie", score=0.5, box=box, distance_m=0.3, bearing_rad=-0.2, x_m=0.29,
+                            y_m=-0.06)]),
         "Command": schema.Command(seq=7, linear_mps=0.3, angular_radps=-1.0, source="test"),
         "PlannerState": schema.PlannerState(seq=7, state="FOLLOWING", queue=["LEFT"], tracker="aruco", gap_m=0.5),
         "GroundTruth": schema.GroundTruth(

@@ -21,7 +21,9 @@ RATE_WINDOW_S = 5.0
 
 def test_every_declared_name_is_in_the_registry_and_every_subscription_has_a_publisher():
     published = [t for p in PROCESSES for t in p.publishes]
-    assert len(published) == len(set(published)), "one publisher per topic"
+    # One publisher per key: two trackers share a topic, each on its own {tracker} key.
+    published_keys = [p.key(t) for p in PROCESSES for t in p.publishes]
+    assert len(published_keys) == len(set(published_keys)), "one publisher per key"
     for proc in PROCESSES:
         for name in (*proc.publishes, *proc.subscribes):
             keys.topic(name)  # raises for a name the registry does not know
@@ -29,6 +31,7 @@ def test_every_declared_name_is_in_the_registry_and_every_subscription_has_a_pub
             keys.queryable(name)
         assert not set(proc.subscribes) - set(published), f"{proc.name} subscribes to a topic nobody publishes"
     assert process_table.by_name("aruco").key("tracker.target") == keys.TRACKER_TARGET.key(tracker="aruco")
+    assert process_table.by_name("dolo").key("tracker.objects") == keys.TRACKER_OBJECTS.key(tracker="dolo")
     assert process_table.by_name("planner").key("tracker.target") == keys.TRACKER_TARGET.key(tracker="*")
 
 
@@ -71,7 +74,8 @@ def test_each_running_node_declares_and_sends_what_the_table_says(tmp_path):
     with Pipeline(log_dir=tmp_path) as pipe, bus.Node("test-graph", pipe.bus_args(), handle_signals=False) as node:
         traffic = Traffic(node)  # before the sim starts: its first episode event comes at once
         time.sleep(0.3)
-        pipe.start_services(extra={"sim": ["--no-exit-on-done"]})
+        # Every process of the table, the ones outside the default pipeline (DOLO) too.
+        pipe.start_services([p.name for p in PROCESSES], extra={"sim": ["--no-exit-on-done"]})
         pipe.wait_alive(timeout=START_TIMEOUT_S)
 
         # Declarations, from the router's admin space: each node's own publishers, subscribers, queryables.

@@ -3,6 +3,9 @@
     duckiefollow compose --write    regenerate compose.yaml
     duckiefollow compose --check    fail if compose.yaml differs from the table
 
+A service outside the default pipeline (DOLO) is in a profile of its own name:
+`docker compose --profile dolo up` runs it beside the others.
+
 The router is the official Zenoh router image; every service container connects
 to it at tcp/router:7447 (multicast scouting does not cross Docker networks).
 """
@@ -23,7 +26,7 @@ HEADER = "# Generated from tools/process_table.py by `duckiefollow compose --wri
 
 
 def service_entry(proc: Process) -> dict:
-    return {
+    entry = {
         "build": {"context": ".", "dockerfile": f"docker/{proc.image}.Dockerfile"},
         "image": f"duckiefollow-{proc.image}",
         "command": ["python", "-m", proc.module, *proc.args],
@@ -31,6 +34,10 @@ def service_entry(proc: Process) -> dict:
         "depends_on": ["router"],
         "restart": "no",  # a dead service is reported, not silently restarted
     }
+    if not proc.in_default:
+        # Outside `up`'s default pipeline, so outside plain `compose up` too: `--profile NAME` adds it.
+        entry["profiles"] = [proc.name]
+    return entry
 
 
 def compose_dict() -> dict:

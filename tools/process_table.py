@@ -54,6 +54,11 @@ PROCESSES: tuple[Process, ...] = (
             publishes=("lane",), subscribes=CAMERA),
     Process("aruco", "services.tracker", args=("aruco",), doc="leader pose from its rear ArUco marker",
             node="tracker/aruco", publishes=("tracker.target",), subscribes=CAMERA),
+    # Not in the default pipeline: the ArUco tracker alone follows, and two trackers on two cores
+    # slow the lockstep sim. `up --services sim,lane,aruco,dolo,planner` runs both.
+    Process("dolo", "services.tracker", args=("dolo",), in_default=False,
+            doc="leader and obstacles from the DOLO detector (ONNX); the leader by association",
+            node="tracker/dolo", publishes=("tracker.target", "tracker.objects"), subscribes=CAMERA),
     # camera.info: the camera's forward offset, which CameraInfo carries.
     Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns",
             publishes=("planner.cmd", "planner.state"), subscribes=("lane", "tracker.target", "camera.info")),

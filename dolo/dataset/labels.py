@@ -19,13 +19,14 @@ import numpy as np
 from services.sim import simulator as simmod
 from services.sim.camera import CameraModel
 from shared import bins
+from shared.contract import LEADER_BODY
 from shared.geometry import wrap_angle
 
 ZOOM = 2.0  # the unclipped pass sees twice the image's extent each way: one of its pixels is four
 EXTENDS_SLACK = (1.05, 8)  # zoomed area above normal * 1.05 + 8 px: the silhouette runs past the border
 NEGATIVE_MIN_PX = 100
 STOP_LINE_MAX_M = 1.2
-REAR_HEIGHT_M = 0.07  # the rear marker's centre height on the leader (MarkerSpec.centre_height_m)
+REAR_HEIGHT_M = LEADER_BODY.marker_height_m  # the rear marker's centre height on the leader
 DIGITS = 5
 
 

@@ -60,6 +60,9 @@ class Detector:
     conf_threshold: float = CONF_THRESHOLD
     iou_threshold: float = IOU_THRESHOLD
     max_detections: int = MAX_DETECTIONS
+    # onnxruntime.SessionOptions to use instead of building them from ``threads``: a service
+    # that shares the machine (services/tracker/threads.py) passes its own.
+    session_options: Optional[object] = None
     meta: dict = field(init=False)
     last_timings: Timings = field(init=False, default_factory=Timings)
 
@@ -69,8 +72,10 @@ class Detector:
         self.model_path = Path(self.model_path)
         if not self.model_path.is_file():
             raise ModelError(f"model {self.model_path} does not exist (train and export one, or use models/dolo.onnx)")
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = max(1, int(self.threads))
+        options = self.session_options
+        if options is None:
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = max(1, int(self.threads))
         options.inter_op_num_threads = 1
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
         try:
@@ -100,8 +105,10 @@ class Detector:
         """(1, 3, h, w) -> the graph's (N, no) decoded predictions."""
         return self.session.run(None, {self.input_name: tensor})[0][0]
 
-    def postprocess(self, pred: np.ndarray, src_hw: tuple[int, int],
-                    conf_threshold: Optional[float] = None) -> list[Detection]:
+    def postprocess(self, pred: np.ndarray, src_hw: tuple[int, int], conf_threshold: Optional[float] = None,
+                    camera: Optional[Camera] = None) -> list[Detection]:
+        """Detections in the source image's pixels. ``camera``: the one that took the image, for the
+        bearings (default: the training camera in the metadata); either is scaled to the image's size."""
         conf = self.conf_threshold if conf_threshold is None else conf_threshold
         lay = self.layout
         obj = pred[:, lay["obj"]][:, 0]
@@ -134,7 +141,7 @@ class Detector:
         dist_p, rot_p = self._bin_probs(pred)
         distance = decode_np.distance_m(pred[:, lay["dist_m"]][:, 0])
         centres = np.column_stack(((boxes[:, 0] + boxes[:, 2]) / 2, (boxes[:, 1] + boxes[:, 3]) / 2))
-        bearing = self.camera.scaled_to(w, h).bearing(centres)
+        bearing = (camera or self.camera).scaled_to(w, h).bearing(centres)
         yaw = decode_np.yaw_rad(pred[:, lay["yaw"]])
         if self.meta.get("yaw_frame") == metadata.LINE_OF_SIGHT:  # the head gives the observation angle
             yaw = np.arctan2(np.sin(yaw + bearing), np.cos(yaw + bearing))
@@ -157,14 +164,16 @@ class Detector:
 
     # --- all of it ----------------------------------------------------------------
 
-    def detect(self, image_rgb: np.ndarray, conf_threshold: Optional[float] = None) -> list[Detection]:
-        """Detections in ``image_rgb`` (RGB uint8, any size), best first; stage times in ``last_timings``."""
+    def detect(self, image_rgb: np.ndarray, conf_threshold: Optional[float] = None,
+               camera: Optional[Camera] = None) -> list[Detection]:
+        """Detections in ``image_rgb`` (RGB uint8, any size), best first; stage times in ``last_timings``.
+        ``camera``: the camera that took it (see ``postprocess``)."""
         t0 = time.perf_counter()
         tensor = self.preprocess(image_rgb)
         t1 = time.perf_counter()
         pred = self.run(tensor)
         t2 = time.perf_counter()
-        dets = self.postprocess(pred, image_rgb.shape[:2], conf_threshold)
+        dets = self.postprocess(pred, image_rgb.shape[:2], conf_threshold, camera)
         t3 = time.perf_counter()
         self.last_timings = Timings((t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3)
         return dets

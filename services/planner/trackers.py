@@ -12,7 +12,11 @@ Policies:
   for ``fallback_s`` while a later fresh one sees it, the later one is used
   (ArUco loses the marker in curves; DOLO still sees the robot).
 - ``fuse``: every fresh tracker that sees the leader updates the filter, each
-  weighted by its noise and its confidence.
+  weighted by the uncertainty it states in the Target (``*_sigma_*``: ArUco's grows
+  with the square of the range, DOLO's linearly, both widen with low confidence;
+  services/tracker/defaults.yaml), or by its configured noise when it states none.
+  Measurements are applied in frame-time order as sequential Kalman updates, which
+  for two measurements of one frame is their inverse-variance weighted mean.
 
 Either way the measurements go through one constant-velocity Kalman filter per
 quantity (distance, bearing, yaw), so switching trackers does not jump the
@@ -218,12 +222,10 @@ class TrackerPolicy:
         contrib = []
         for stamp, name, t in measurements:
             self._predict_to(stamp)
-            n = self.noise.get(name, Noise())
-            # Low confidence widens the measurement noise rather than being ignored.
-            scale = 1.0 / math.sqrt(max(t.confidence, self.min_confidence))
-            self._distance.update(t.distance_m, n.distance_m * scale)
-            self._bearing.update(t.bearing_rad, n.bearing_rad * scale)
-            self._yaw.update(t.yaw_rad, n.yaw_rad * scale)
+            sigma = self.measurement_sigmas(name, t)
+            self._distance.update(t.distance_m, sigma.distance_m)
+            self._bearing.update(t.bearing_rad, sigma.bearing_rad)
+            self._yaw.update(t.yaw_rad, sigma.yaw_rad)
             self._last_seen = stamp
             contrib.append(name)
         if contrib:
@@ -240,6 +242,18 @@ class TrackerPolicy:
             yaw_rad=self._yaw.x[0],
             seen_at=self._last_seen,
             trackers=self._last_contrib,
+        )
+
+    def measurement_sigmas(self, name: str, target) -> Noise:
+        """The 1-sigma noise a Target is filtered with: what the tracker stated for this measurement
+        (Target.*_sigma_*, already scaled by its confidence), else this tracker's configured noise
+        widened by 1/sqrt(confidence). A low confidence widens the noise rather than being ignored."""
+        n = self.noise.get(name, Noise())
+        scale = 1.0 / math.sqrt(max(target.confidence, self.min_confidence))
+        return Noise(
+            distance_m=target.distance_sigma_m or n.distance_m * scale,
+            bearing_rad=target.bearing_sigma_rad or n.bearing_rad * scale,
+            yaw_rad=target.yaw_sigma_rad or n.yaw_rad * scale,
         )
 
     def _predict_to(self, t: float) -> None:

@@ -19,7 +19,7 @@ from functools import cached_property
 import msgspec
 import numpy as np
 
-from shared.contract import LEADER_MARKER
+from shared.contract import LEADER_BODY, LEADER_MARKER
 
 CELLS = 6  # 4x4 data cells plus the one-cell black frame on each side
 
@@ -31,8 +31,8 @@ class MarkerSpec(msgspec.Struct, frozen=True, forbid_unknown_fields=True, dict=T
 
     marker_id: int = LEADER_MARKER.id
     size_m: float = LEADER_MARKER.size_m
-    centre_height_m: float = 0.07  # above the floor
-    rear_x_m: float = -0.1015  # just behind the mesh's rear face (-0.1005)
+    centre_height_m: float = LEADER_BODY.marker_height_m  # above the floor
+    rear_x_m: float = -LEADER_BODY.centre_to_rear_m  # just behind the mesh's rear face (-0.1005)
     border_cells: float = 1.0
     px_per_cell: int = 24
 

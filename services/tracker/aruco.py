@@ -19,7 +19,7 @@ import numpy as np
 
 from services.tracker import pose
 from services.tracker.edges import refine_corners
-from services.tracker.estimator import Estimate
+from services.tracker.estimator import Estimate, Uncertainty
 from shared.camera import Camera
 from shared.contract import LEADER_MARKER
 
@@ -52,7 +52,8 @@ class ArucoEstimator:
                  dictionary: str = LEADER_MARKER.dictionary, detector: Optional[dict] = None,
                  roi_margin: float = 1.5, roi_min_px: int = 48, continuity_s: float = 0.5,
                  confidence_side_px: float = 30.0, confidence_error_px: float = 1.0, edge_refine: bool = True,
-                 upright: bool = True, disambiguation: pose.Disambiguation = pose.Disambiguation()):
+                 upright: bool = True, disambiguation: pose.Disambiguation = pose.Disambiguation(),
+                 uncertainty: Uncertainty = Uncertainty()):
         if dictionary not in DICTIONARIES:
             raise ValueError(f"dictionary {dictionary!r} unknown; known: {', '.join(DICTIONARIES)}")
         if marker_size_m <= 0:
@@ -70,6 +71,7 @@ class ArucoEstimator:
         self.disambiguation = disambiguation
         self.edge_refine = edge_refine
         self.upright = upright
+        self.uncertainty = uncertainty
         self._track: Optional[_Track] = None
         self.windowed_hits = 0  # frames answered from the window alone (diagnostics, benchmarks)
 
@@ -82,7 +84,8 @@ class ArucoEstimator:
             if key in p and p[key] is None:
                 del p[key]
         rule = p.pop("disambiguation", {}) or {}
-        return cls(disambiguation=pose.Disambiguation(**rule), **p)
+        uncertainty = Uncertainty.from_params(p.pop("uncertainty", None))
+        return cls(disambiguation=pose.Disambiguation(**rule), uncertainty=uncertainty, **p)
 
     def reset(self) -> None:
         self._track = None
@@ -147,10 +150,12 @@ class ArucoEstimator:
         previous = self._track.yaw_rad if self._track is not None else None
         chosen, ambiguous = pose.choose(candidates, previous, self.disambiguation)
         self._track = _Track(corners, chosen.yaw_rad, stamp)
+        confidence = self._confidence(corners, chosen.reprojection_error_px, ambiguous)
+        sigma_d, sigma_b, sigma_y = self.uncertainty.sigmas(chosen.distance_m, confidence)
         return Estimate(
             found=True, distance_m=chosen.distance_m, bearing_rad=chosen.bearing_rad, yaw_rad=chosen.yaw_rad,
-            confidence=self._confidence(corners, chosen.reprojection_error_px, ambiguous),
-            corners=corners.tolist(), reprojection_error_px=chosen.reprojection_error_px, ambiguous=ambiguous,
+            confidence=confidence, corners=corners.tolist(), reprojection_error_px=chosen.reprojection_error_px,
+            ambiguous=ambiguous, distance_sigma_m=sigma_d, bearing_sigma_rad=sigma_b, yaw_sigma_rad=sigma_y,
         )
 
     def _confidence(self, corners: np.ndarray, error_px: float, ambiguous: bool) -> float:

@@ -38,6 +38,15 @@ aruco:
   disambiguation:
     corner_noise_px: 0.3
     clear_chi2: 9.0
+  # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
+  # sqrt(confidence), from docs/aruco.md's error against range: distance 0.4 cm median and
+  # growing with the square of the range; yaw 2 deg near, 5.5 deg (p90 15) at 0.7-1.0 m.
+  uncertainty:
+    distance_m: 0.004
+    distance_per_m2: 0.01
+    bearing_rad: 0.002
+    yaw_rad: 0.03
+    yaw_per_m: 0.08
   # OpenCV DetectorParameters fields, by their OpenCV names; sub-pixel corner
   # refinement is always on.
   detector:
@@ -49,3 +58,37 @@ aruco:
     cornerRefinementWinSize: 5
     cornerRefinementMaxIterations: 30
     cornerRefinementMinAccuracy: 0.01
+
+dolo:
+  # One onnxruntime intra-op thread: the shipped model takes ~10 ms a frame on one core
+  # (benchmarks/dolo_latency.py), and the sim, lane and ArUco need the other.
+  threads:
+    opencv: 1
+    onnx_intra_op: 1
+  model: models/dolo.onnx   # relative to the working directory, else to the repository
+  conf_threshold: 0.25      # detections below this score are not reported (YOLOv5's default)
+  leader_class: duckiebot
+  leader_min_score: 0.40    # a duckiebot below this score is never taken for the leader
+  histogram_bins: [16, 8]   # hue x saturation, the appearance association compares
+  # Which duckiebot is the leader (services/tracker/association.py).
+  association:
+    gate_m: 0.20
+    gate_speed_mps: 0.8
+    lost_after_s: 0.7
+    memory_s: 2.0
+    expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
+    expect_y_m: 0.0
+    acquire_max_m: 1.5
+    weight_position: 1.0
+    weight_overlap: 0.5
+    weight_appearance: 0.5
+    velocity_smoothing: 0.5
+    max_speed_mps: 1.5
+  # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
+  # sqrt(score): the shipped model's distance error is 1.6 cm median within 1 m and grows
+  # with range, its yaw 9.6 deg.
+  uncertainty:
+    distance_m: 0.01
+    distance_per_m: 0.03
+    bearing_rad: 0.02
+    yaw_rad: 0.2

@@ -1,6 +1,6 @@
 """The table of tracker modes: what ``python -m services.tracker MODE`` can run.
 
-Each mode owns three things, so adding one (DOLO next) touches only its entry,
+Each mode owns three things, so adding one touches only its entry,
 its module and its group in defaults.yaml:
 - a factory, ``"module:callable"``, building the estimator from the mode's
   defaults.yaml group; imported only when that mode runs, so an ArUco tracker
@@ -35,6 +35,7 @@ class Mode:
     factory: str  # "module:callable", callable(the mode's group) -> Estimator
     options: tuple[Option, ...] = ()
     doc: str = ""
+    detects_objects: bool = False  # it also publishes everything it saw on tracker.objects
 
     def dest(self, option: Option) -> str:
         return f"{self.name}.{option.key}"
@@ -67,6 +68,10 @@ MODES: dict[str, Mode] = {mode.name: mode for mode in (
     Mode("aruco", "services.tracker.aruco:ArucoEstimator.from_params", doc="the leader's rear ArUco marker",
          options=(Option("--marker-id", "marker_id", int, "ArUco id to follow"),
                   Option("--marker-size", "marker_size_m", float, "marker side in metres"))),
+    Mode("dolo", "services.tracker.dolo:DoloEstimator.from_params", detects_objects=True,
+         doc="DOLO, the ONNX detector with distance and rotation heads; the leader by association",
+         options=(Option("--model", "model", str, "the exported model (.onnx)"),
+                  Option("--conf", "conf_threshold", float, "detection score threshold"))),
 )}
 
 

@@ -1,6 +1,7 @@
 """The tracker service: camera in, one Target per frame out, whatever the mode.
 
     python -m services.tracker aruco --name aruco --marker-id 0 --marker-size 0.05
+    python -m services.tracker dolo --model models/dolo.onnx
 
 The loop is thin on purpose: ``FrameTracker`` turns messages into Targets with
 no bus (tests drive it directly), ``run`` moves messages between it and Zenoh.
@@ -37,6 +38,8 @@ class FrameTracker:
         self.log = log or logging.getLogger(f"duckiefollow.tracker.{name}")
         self._last_seq: Optional[int] = None
         self._warned: set[str] = set()
+        # This frame's tracker.objects message, for a mode that detects objects (None otherwise).
+        self.sightings: Optional[schema.Sightings] = None
 
     def on_camera_info(self, info: schema.CameraInfo) -> None:
         self.camera = Camera.from_info(info)
@@ -44,6 +47,7 @@ class FrameTracker:
     def on_image(self, image: schema.Image) -> schema.Target:
         """The Target for this frame; found=false when nothing usable is seen."""
         start = time.perf_counter()
+        self.sightings = None
         if self._last_seq is not None and image.seq < self._last_seq:
             self.estimator.reset()  # the sim restarted: old history would mislead
         self._last_seq = image.seq
@@ -56,6 +60,7 @@ class FrameTracker:
             self._warn_once("bad_frame", f"{err} (further bad frames are not logged)")
             return self._nothing(image, start)
         estimate = self.estimator.estimate(bgr, self.camera_for(bgr.shape[1], bgr.shape[0]), image.stamp)
+        self.sightings = estimate.to_sightings(self.name, image.seq, image.stamp)
         return estimate.to_target(self.name, image.seq, image.stamp, self._ms_since(start))
 
     def camera_for(self, width: int, height: int) -> Camera:
@@ -107,8 +112,16 @@ def run(args: argparse.Namespace) -> int:
     tracker = FrameTracker(name, make_estimator(mode, params, args), log)
     with Node(f"tracker/{name}", args) as node:
         targets = node.publisher(keys.TRACKER_TARGET, tracker=name)
-        log.info("mode %s publishing on %s", mode, targets.key)
-        serve_camera(node, tracker.on_camera_info, tracker.on_image, targets)
+        objects = node.publisher(keys.TRACKER_OBJECTS, tracker=name) if modes.MODES[mode].detects_objects else None
+        log.info("mode %s publishing on %s%s", mode, targets.key, f" and {objects.key}" if objects else "")
+
+        def answer(image: schema.Image) -> schema.Target:
+            target = tracker.on_image(image)
+            if objects is not None and tracker.sightings is not None:
+                objects.put(tracker.sightings)  # before the Target: the planner acts on a frame's Target
+            return target
+
+        serve_camera(node, tracker.on_camera_info, answer, targets)
         log.info("stopped after %d targets", targets.sent)
     return 0
 

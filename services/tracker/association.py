@@ -1,0 +1,189 @@
+"""Which of the duckiebots in view is the leader: one track, kept from frame to frame.
+
+A detector sees every duckiebot (loop_dyn_duckiebots has others driving), and the
+highest score of a frame is not the leader: a robot in the other lane may be closer
+and crisper. So the tracker locks on to one and keeps to it:
+
+- **Predicted position.** The track's ground position (camera frame, x ahead, y left)
+  moves with a constant velocity, smoothed from its own past; a candidate farther
+  from the prediction than the gate is not it. The gate widens with the time since
+  the track was last seen, at the speed a robot can move apart from the camera.
+- **Box overlap** with the track's last box, and **appearance**: the Bhattacharyya
+  coefficient of hue/saturation histograms of the box. Among the candidates inside
+  the gate the one with the least weighted cost of the three is the leader.
+- **Acquisition.** With no track, the candidate nearest where a leader is expected
+  (``expect_x_m`` ahead, in our lane) wins, or nearest the last track's predicted
+  place when it was lost only a moment ago.
+
+The events go into the Target: "acquired" on a first lock, "switched" when the new
+lock is a different robot than one tracked a moment ago (it was not where the old
+track was predicted), "lost" once when the track has gone unseen for ``lost_after_s``.
+
+Pure numpy: no image, no bus. The caller gives each candidate's ground point, box
+and histogram (the DOLO estimator computes them).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Optional, Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class AssociationParams:
+    gate_m: float = 0.20  # a candidate this far from the prediction may still be the track ...
+    gate_speed_mps: float = 0.8  # ... and the gate grows by this per second unseen
+    lost_after_s: float = 0.7  # unseen this long (sim time): the track is dropped
+    memory_s: float = 2.0  # a new lock this soon after a track was dropped is "switched" unless it is where
+    #                        the old one was predicted
+    expect_x_m: float = 0.45  # acquisition: where a leader is expected, ahead of the camera ...
+    expect_y_m: float = 0.0  # ... and to the left (0: in line)
+    acquire_max_m: float = 1.5  # no lock on a candidate farther than this from the expected place
+    weight_position: float = 1.0  # cost weights: distance to the prediction over the gate ...
+    weight_overlap: float = 0.5  # ... 1 - IoU with the last box ...
+    weight_appearance: float = 0.5  # ... 1 - Bhattacharyya coefficient of the histograms
+    velocity_smoothing: float = 0.5  # new velocity = this * measured + (1 - this) * old
+    max_speed_mps: float = 1.5  # a measured velocity above this is a mismatch, not motion: not learned
+
+    @classmethod
+    def from_params(cls, group: Optional[dict]) -> "AssociationParams":
+        group = dict(group or {})
+        unknown = set(group) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise ValueError(f"association.{', association.'.join(sorted(unknown))}: unknown key "
+                             f"(known: {', '.join(cls.__dataclass_fields__)})")
+        return cls(**{k: float(v) for k, v in group.items()})
+
+
+@dataclass
+class Candidate:
+    """One duckiebot in this frame, as association sees it."""
+
+    ground_xy: np.ndarray  # (2,) camera frame, x ahead, y left
+    box: np.ndarray  # (4,) x0, y0, x1, y1 px
+    histogram: Optional[np.ndarray] = None  # normalised to sum 1; None: appearance not used
+
+
+@dataclass
+class _Track:
+    id: int
+    xy: np.ndarray
+    velocity: np.ndarray
+    box: np.ndarray
+    histogram: Optional[np.ndarray]
+    seen_at: float
+
+    def predicted(self, stamp: float) -> np.ndarray:
+        return self.xy + self.velocity * max(0.0, stamp - self.seen_at)
+
+
+@dataclass(frozen=True)
+class Decision:
+    index: Optional[int]  # which candidate is the leader; None: none this frame
+    track_id: int  # 0 until the first lock
+    event: str  # "", "acquired", "switched", "lost"
+
+
+def iou(a: np.ndarray, b: np.ndarray) -> float:
+    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter
+    return float(inter / union) if union > 0 else 0.0
+
+
+def similarity(p: Optional[np.ndarray], q: Optional[np.ndarray]) -> float:
+    """Bhattacharyya coefficient of two normalised histograms, 1 identical; 1 when either is missing
+    (no appearance evidence costs nothing)."""
+    if p is None or q is None:
+        return 1.0
+    return float(np.sum(np.sqrt(np.clip(p, 0, None) * np.clip(q, 0, None))))
+
+
+class LeaderAssociation:
+    def __init__(self, params: AssociationParams = AssociationParams()):
+        self.params = params
+        self._track: Optional[_Track] = None
+        self._dropped: Optional[_Track] = None  # the last track, kept ``memory_s`` after it was lost
+        self._next_id = 1
+
+    def reset(self) -> None:
+        self._track, self._dropped = None, None
+
+    @property
+    def track_id(self) -> int:
+        return self._track.id if self._track else 0
+
+    def update(self, candidates: Sequence[Candidate], stamp: float) -> Decision:
+        p = self.params
+        track = self._track
+        if track is not None and stamp < track.seen_at:
+            self.reset()  # time went backwards: a new episode
+            track = None
+        if track is not None:
+            index = self._follow(track, candidates, stamp)
+            if index is not None:
+                self._learn(track, candidates[index], stamp)
+                return Decision(index, track.id, "")
+            if stamp - track.seen_at < p.lost_after_s:
+                return Decision(None, track.id, "")
+            self._dropped, self._track = track, None
+            return Decision(None, track.id, "lost")
+        index = self._acquire(candidates, stamp)
+        if index is None:
+            return Decision(None, 0, "")
+        chosen = candidates[index]
+        dropped = self._dropped
+        event = "acquired"
+        if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
+            reach = p.gate_m + p.gate_speed_mps * (stamp - dropped.seen_at)
+            if float(np.linalg.norm(chosen.ground_xy - dropped.predicted(stamp))) > reach:
+                event = "switched"
+        self._track = _Track(self._next_id, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
+                             np.asarray(chosen.box, float).copy(), chosen.histogram, stamp)
+        self._next_id += 1
+        self._dropped = None
+        return Decision(index, self._track.id, event)
+
+    def _follow(self, track: _Track, candidates: Sequence[Candidate], stamp: float) -> Optional[int]:
+        p = self.params
+        predicted = track.predicted(stamp)
+        gate = p.gate_m + p.gate_speed_mps * max(0.0, stamp - track.seen_at)
+        best, best_cost = None, math.inf
+        for i, c in enumerate(candidates):
+            offset = float(np.linalg.norm(np.asarray(c.ground_xy) - predicted))
+            if offset > gate:
+                continue
+            cost = (p.weight_position * offset / gate + p.weight_overlap * (1.0 - iou(track.box, c.box))
+                    + p.weight_appearance * (1.0 - similarity(track.histogram, c.histogram)))
+            if cost < best_cost:
+                best, best_cost = i, cost
+        return best
+
+    def _acquire(self, candidates: Sequence[Candidate], stamp: float) -> Optional[int]:
+        p = self.params
+        dropped = self._dropped
+        if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
+            expected = dropped.predicted(stamp)
+        else:
+            expected = np.array([p.expect_x_m, p.expect_y_m])
+        offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - expected)) for c in candidates]
+        if not offsets or min(offsets) > p.acquire_max_m:
+            return None
+        return int(np.argmin(offsets))
+
+    def _learn(self, track: _Track, c: Candidate, stamp: float) -> None:
+        p = self.params
+        xy = np.asarray(c.ground_xy, float)
+        dt = stamp - track.seen_at
+        if dt > 1e-6:
+            measured = (xy - track.xy) / dt
+            if float(np.linalg.norm(measured)) <= p.max_speed_mps:
+                track.velocity = p.velocity_smoothing * measured + (1 - p.velocity_smoothing) * track.velocity
+        track.xy, track.box, track.seen_at = xy.copy(), np.asarray(c.box, float).copy(), stamp
+        if c.histogram is not None:
+            # A slow blend: the robot's look changes with its pose and the light, but not from frame to frame.
+            track.histogram = c.histogram if track.histogram is None else 0.8 * track.histogram + 0.2 * c.histogram
