@@ -2,9 +2,13 @@
 
     .venv/bin/python benchmarks/follow.py                       # six paper maps x 3 seeds -> docs/follow.md
     .venv/bin/python benchmarks/follow.py --maps ETH_small_intersect --seeds 0 --out /tmp/f.md
+    .venv/bin/python benchmarks/follow.py --trackers dolo --runs runs/follow_dolo --out docs/follow_dolo.md
+    .venv/bin/python benchmarks/follow.py --trackers aruco,dolo --policy fuse --runs runs/follow_fuse \
+        --out docs/follow_fuse.md
 
-Each episode is one pipeline (tools/pipeline.py: router, sim, lane, ArUco tracker, planner, each a
-process, as `duckiefollow up` starts them) in lockstep with its own router port; the sim scores it
+Each episode is one pipeline (tools/pipeline.py: router, sim, lane, the trackers of ``--trackers``
+(default ArUco alone), planner, each a process, as `duckiefollow up` starts them) in lockstep with its
+own router port; the sim scores it
 (services/sim/summary.py) and writes the summary as JSON. Episodes run one after another (--jobs 1:
 two sims at once on two cores only slow both).
 
@@ -35,7 +39,13 @@ MAPS = ("ETH_large_intersect", "ETH_small_intersect", "loop_dyn_duckiebots", "lo
 MIN_INTERSECTIONS = 4
 
 
-def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: Path, timeout_s: float) -> dict:
+def services(trackers: str) -> list[str]:
+    """The pipeline for a tracker set: sim, lane, those trackers, planner."""
+    return ["sim", "lane", *[t.strip() for t in trackers.split(",") if t.strip()], "planner"]
+
+
+def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: Path, timeout_s: float,
+                trackers: str = "aruco", policy: str = "") -> dict:
     summary = out_dir / f"{map_name}_{seed}.json"
     log = out_dir / f"{map_name}_{seed}.log"
     summary.unlink(missing_ok=True)
@@ -43,9 +53,10 @@ def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: 
                 "--exit-on-done", "--summary", str(summary)]
     started = time.monotonic()
     with open(log, "w") as fh:
-        # The default pipeline, as `duckiefollow up --until sim` runs it, with every line in one prefixed log.
+        # The pipeline as `duckiefollow up --services ... --until sim` runs it, every line in one prefixed log.
         with Pipeline(console=fh) as pipe:
-            pipe.start_services(extra={"sim": sim_args})
+            pipe.start_services(services(trackers),
+                                extra={"sim": sim_args, "planner": ["--policy", policy] if policy else []})
             try:
                 code = pipe.children["sim"].wait(max(1.0, timeout_s - (time.monotonic() - started)))
             except subprocess.TimeoutExpired:
@@ -60,12 +71,14 @@ def run_episode(map_name: str, seed: int, route: str, max_frames: int, out_dir: 
 
 
 def episode(map_name: str, seed: int, args, out_dir: Path) -> dict:
-    r = run_episode(map_name, seed, f"random:{args.turns}", args.max_frames, out_dir, args.timeout)
+    r = run_episode(map_name, seed, f"random:{args.turns}", args.max_frames, out_dir, args.timeout,
+                    args.trackers, args.policy)
     if "error" in r:
         text = (out_dir / f"{map_name}_{seed}.log").read_text()
         if "sim ERROR" in text and "intersection" in text:
             # A map without intersections: a free route (no turns) still measures lane, gap and collisions.
-            r = run_episode(map_name, seed, "", args.free_frames, out_dir, args.timeout)
+            r = run_episode(map_name, seed, "", args.free_frames, out_dir, args.timeout, args.trackers,
+                            args.policy)
             r["no_intersections"] = True
     return r
 
@@ -139,6 +152,17 @@ def write_report(path: Path, generated: str) -> None:
     path.write_text(generated + notes)
 
 
+def rerun_flags(args) -> str:
+    flags = ""
+    if args.trackers != "aruco":
+        flags += f" --trackers {args.trackers}"
+    if args.policy:
+        flags += f" --policy {args.policy}"
+    if flags:
+        flags += f" --runs {args.runs} --out {args.out}"
+    return flags
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--maps", default=",".join(MAPS))
@@ -147,6 +171,10 @@ def main(argv=None) -> int:
     p.add_argument("--max-frames", type=int, default=4500, help="cap per episode (30 frames per sim second)")
     p.add_argument("--free-frames", type=int, default=1800, help="episode length on maps with no intersection")
     p.add_argument("--timeout", type=float, default=900.0, help="wall-clock cap per episode (s)")
+    p.add_argument("--trackers", default="aruco",
+                   help="comma-separated tracker services to run (process table names): aruco, dolo or aruco,dolo")
+    p.add_argument("--policy", default="",
+                   help="the planner's tracker policy (prefer=NAME,... or fuse); default: the planner's own")
     p.add_argument("--jobs", type=int, default=1, help="episodes at once (only 1 is supported: one sim at a time)")
     p.add_argument("--runs", default=str(REPO / "runs/follow"), help="logs and summaries per episode")
     p.add_argument("--out", default=str(REPO / "docs/follow.md"))
@@ -181,11 +209,16 @@ def main(argv=None) -> int:
         results = sorted(earlier + results, key=lambda r: (order.get(r["map_name"], 99), r["seed"]))
     table = markdown(results, args)
     print(table)
-    header = ("# Follow benchmark\n\nThe closed loop in the real gym-duckietown sim: router, sim, lane, ArUco "
-              "tracker and planner as separate processes, lockstep, route `random:"
+    tracker_text = {"aruco": "ArUco tracker", "dolo": "DOLO tracker"}.get(args.trackers,
+                                                                          f"trackers {args.trackers}")
+    policy_text = f" (planner policy `{args.policy}`)" if args.policy else ""
+    header = (f"# Follow benchmark: {args.trackers}{policy_text}\n\nThe closed loop in the real gym-duckietown sim: "
+              f"router, sim, lane, {tracker_text}{policy_text} and planner as separate processes, lockstep, route "
+              "`random:"
               f"{args.turns}` per map and seed, scored by the sim from ground truth (`services/sim/summary.py`). "
               "The planner never reads ground truth.\n\n"
-              f"Rerun: `.venv/bin/python benchmarks/follow.py` (about a minute or two per episode on 2 cores). "
+              f"Rerun: `.venv/bin/python benchmarks/follow.py{rerun_flags(args)}` (about a minute or two per "
+              "episode on 2 cores). "
               f"A rerun rewrites the tables and keeps the notes from \"{NOTES_HEADING[3:]}\" on: check they still "
               "hold.\n\n")
     write_report(Path(args.out), header + table)
