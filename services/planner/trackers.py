@@ -245,11 +245,16 @@ class TrackerPolicy:
         )
 
     def measurement_sigmas(self, name: str, target) -> Noise:
-        """The 1-sigma noise a Target is filtered with: what the tracker stated for this measurement
-        (Target.*_sigma_*, already scaled by its confidence), else this tracker's configured noise
-        widened by 1/sqrt(confidence). A low confidence widens the noise rather than being ignored."""
+        """The 1-sigma noise a Target is filtered with: this tracker's configured noise widened by
+        1/sqrt(confidence) (a low confidence widens the noise rather than being ignored); under
+        ``fuse``, what the tracker stated for this measurement (Target.*_sigma_*, already scaled by
+        its confidence) where it stated it. ``prefer`` filters one tracker at a time, with the noise
+        the planner was tuned with; ``fuse`` weighs two against each other, which only their own
+        error models can do."""
         n = self.noise.get(name, Noise())
         scale = 1.0 / math.sqrt(max(target.confidence, self.min_confidence))
+        if self.policy.mode != "fuse":
+            return Noise(n.distance_m * scale, n.bearing_rad * scale, n.yaw_rad * scale)
         return Noise(
             distance_m=target.distance_sigma_m or n.distance_m * scale,
             bearing_rad=target.bearing_sigma_rad or n.bearing_rad * scale,
