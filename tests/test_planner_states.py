@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 from pathlib import Path
 
 import pytest
@@ -18,7 +19,8 @@ DT = 1.0 / 30.0
 
 
 class Rig:
-    """Scripted inputs at 30 Hz: a lane, a stop line fixed on the ground, one tracker."""
+    """Scripted inputs at 30 Hz: a lane, a stop line fixed on the ground, one tracker, and a detector's
+    sightings of a duckie standing on the ground (``obstacle_at``)."""
 
     def __init__(self, *sets: str):
         self.params = planner_params.load(sets=sets)
@@ -30,6 +32,8 @@ class Rig:
         self.leader_at: float | None = 0.45  # leader's odometry distance along the lane; None = not seen
         self.leader_speed = 0.2
         self.stop_at: float | None = None  # odometry distance of the stop line
+        self.obstacle_at: tuple[float, float] | None = None  # a duckie: (odometry distance along the lane, left)
+        self.detector_on = True  # the detector publishes its sightings every frame
         self.history: list[tuple[str, str, str]] = []
 
     def place_leader(self, gap: float, speed: float) -> None:
@@ -51,10 +55,27 @@ class Rig:
             gap = max(0.0, self.leader_at - self.p.odom.distance) if found else 0.0
             targets.append(("aruco", schema.Target(seq=self.seq, stamp=self.t, tracker="aruco", found=found,
                                                    distance_m=gap, confidence=0.9 if found else 0.0)))
+        if self.detector_on:
+            self.p.observe_sightings("dolo", self.sightings())
         self.cmd, self.state = self.p.step(lane, targets)
         self.history += self.p.fired
         self.t += DT
         self.seq += 1
+
+    def place_obstacle(self, ahead: float, left: float = 0.0) -> None:
+        """A duckie ``ahead`` m in front of the camera, ``left`` of it."""
+        self.obstacle_at = (self.p.odom.distance + CAMERA_FORWARD + ahead, left)
+
+    def sightings(self) -> schema.Sightings:
+        objects = []
+        if self.obstacle_at is not None:
+            x = self.obstacle_at[0] - self.p.odom.distance - CAMERA_FORWARD
+            y = self.obstacle_at[1]
+            if 0.05 < x < 1.5:  # in the camera's view
+                box = schema.Box(x0=300, y0=300, x1=340, y1=340)
+                objects.append(schema.Sighting(label="duckie", score=0.9, box=box, distance_m=math.hypot(x, y),
+                                               bearing_rad=math.atan2(y, x), x_m=x, y_m=y))
+        return schema.Sightings(seq=self.seq, stamp=self.t, tracker="dolo", objects=objects)
 
     def run(self, seconds: float) -> None:
         for _ in range(round(seconds / DT)):
@@ -118,6 +139,11 @@ def cause(rig: Rig, event: str) -> None:
     elif event == sm.EV_LEADER_TOO_CLOSE:
         rig.tracker_on = True
         rig.place_leader(0.2, 0.0)
+    elif event == sm.EV_OBSTACLE_AHEAD:
+        rig.place_obstacle(0.3)
+        if rig.p.fsm.state == sm.STOPPED:  # stopped for the leader: the duckie is seen, then the leader leaves
+            rig.run(0.2)
+            rig.place_leader(0.45, 0.2)
     elif event in (sm.EV_LEADER_LOST, sm.EV_LEADER_UNSEEN):
         rig.leader_at = None
     elif event in (sm.EV_ALL_CLEAR, sm.EV_RESUME_LEFT, sm.EV_RESUME_RIGHT, sm.EV_RESUME_STRAIGHT, sm.EV_LEADER_SEEN):
@@ -159,7 +185,7 @@ def test_table_is_consistent():
     assert {s for (s, _e) in sm.transitions()} == names
     assert {row.dst for row in sm.TABLE} | {sm.INITIAL} == names
     # every stop reason named in the brief exists
-    assert {sm.LEADER_TOO_CLOSE, sm.LEADER_LOST, sm.INPUTS_STALE} <= set(sm.STOP_REASON.values())
+    assert {sm.LEADER_TOO_CLOSE, sm.LEADER_LOST, sm.INPUTS_STALE, sm.OBSTACLE_AHEAD} <= set(sm.STOP_REASON.values())
 
 
 @pytest.mark.parametrize("state,event", list(itertools.product(sm.STATES, sm.EVENTS)))

@@ -59,9 +59,10 @@ PROCESSES: tuple[Process, ...] = (
     Process("dolo", "services.tracker", args=("dolo",), in_default=False,
             doc="leader and obstacles from the DOLO detector (ONNX); the leader by association",
             node="tracker/dolo", publishes=("tracker.target", "tracker.objects"), subscribes=CAMERA),
-    # camera.info: the camera's forward offset, which CameraInfo carries.
+    # camera.info: the camera's forward offset, which CameraInfo carries; tracker.objects: obstacles ahead.
     Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns",
-            publishes=("planner.cmd", "planner.state"), subscribes=("lane", "tracker.target", "camera.info")),
+            publishes=("planner.cmd", "planner.state"),
+            subscribes=("lane", "tracker.target", "tracker.objects", "camera.info")),
 )
 
 ENVIRONMENTS = {

@@ -11,8 +11,10 @@ manoeuvre detector); the lane and stop-line bookkeeping; then the state
 machine, offered the events of a snapshot (``events.evaluate``, pure) until it
 settles, with each transition's on-enter actions (``actions``); last the
 command law (``command``). What the events need brought up to date first (the
-too-close latch, forgetting a false stop line, deciding the action at the
-line) is done in ``_events`` before each snapshot, in that order.
+too-close latch, the obstacle latch, forgetting a false stop line, deciding
+the action at the line) is done in ``_events`` before each snapshot, in that
+order. The detectors' sightings (obstacles) come in between frames, through
+``observe_sightings``.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from services.planner.control import clamp
 from services.planner.lane_watch import LaneWatch
 from services.planner.leader_watch import LeaderWatch
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
+from services.planner.obstacle_watch import ObstacleWatch
 from services.planner.odometry import Actuator, Odometry, Pose
 from services.planner.params import PlannerParams
 from services.planner.stop_line import StopLineCountdown
@@ -64,6 +67,7 @@ class Planner:
         self.lanes = LaneWatch(params.road)
         self.grid = self.lanes.grid  # the roads' directions in the odometry frame, from good lane estimates
         self.leader_watch = LeaderWatch(params.gap, params.leader)
+        self.obstacles = ObstacleWatch(params.obstacles)
         self.law = CommandLaw(params, self.odom, self.lanes, self.trail)
         self.actions = EnterActions(params, self.queue, self.detector, self.stop_lines, self.lanes, self.odom,
                                     self.law)
@@ -79,6 +83,10 @@ class Planner:
 
     def observe_target(self, name: str, target: schema.Target) -> None:
         self.trackers.observe(name, target)
+
+    def observe_sightings(self, name: str, sightings: schema.Sightings) -> None:
+        """Everything tracker ``name`` saw in one frame (tracker.objects): the obstacle check reads it."""
+        self.obstacles.observe(name, sightings)
 
     def set_tracker_alive(self, name: str, alive: bool) -> None:
         self.trackers.set_alive(name, alive)
@@ -198,6 +206,7 @@ class Planner:
         self.leader_watch.judge_gap(self.leader, now)
         too_close = self.leader_watch.too_close
         self.leader_watch.forget_if_lost(self.leader, now)  # takes effect from the next snapshot on
+        self.obstacles.judge(now)
         remaining = self.stop_line_remaining()
         line_action = None
         if ev.at_stop_line(self.fsm.state, remaining, self.p):
@@ -209,6 +218,7 @@ class Planner:
             leader_unseen_for_s=self.leader_watch.unseen_for(now), too_close=too_close,
             path_action=None if path is None else path.path.action, path_finished=path is not None and path.done,
             path_elapsed_s=now - (started or now), stop_line_m=remaining, line_action=line_action,
+            obstacle_ahead=self.obstacles.blocked,
         )
         return ev.evaluate(snapshot, self.p)
 

@@ -33,6 +33,7 @@ class Snapshot:
     path_elapsed_s: float  # since it started
     stop_line_m: Optional[float]  # axle to the confirmed stop line, None when there is none
     line_action: Optional[str]  # at the stop line: the action at the head of the queue (or decided there)
+    obstacle_ahead: bool = False  # the obstacle latch: something in our lane close ahead
 
 
 def at_stop_line(state: str, stop_line_m: Optional[float], p: PlannerParams) -> bool:
@@ -52,6 +53,9 @@ def evaluate(s: Snapshot, p: PlannerParams) -> set[str]:
             stop = True
     if s.too_close:
         events.add(sm.EV_LEADER_TOO_CLOSE)
+        stop = True
+    if s.obstacle_ahead:
+        events.add(sm.EV_OBSTACLE_AHEAD)
         stop = True
     if not s.leader_seen and s.leader_unseen_for_s > p.leader.lost_s and s.state in LEADER_LOST_FROM:
         events.add(sm.EV_LEADER_LOST)

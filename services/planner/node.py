@@ -1,4 +1,5 @@
-"""The planner on the bus: lane estimates, every tracker's targets and CameraInfo in, Command and PlannerState out.
+"""The planner on the bus: lane estimates, every tracker's targets and sightings and CameraInfo in, Command and
+PlannerState out.
 
 One Command per lane frame, answering that frame's seq and stamp. Before
 answering frame N it waits (at most ``node.sync_wait_s``) until every live
@@ -33,6 +34,7 @@ class PlannerNode:
         self.planner = Planner(params, policy)
         self.lanes = node.subscribe(keys.LANE)
         self.targets = node.subscribe(keys.TRACKER_TARGET, tracker="*")
+        self.sightings = node.subscribe(keys.TRACKER_OBJECTS, tracker="*")  # obstacles (DOLO's detections)
         self.infos = node.subscribe(keys.CAMERA_INFO)
         self.cmd_pub = node.publisher(keys.PLANNER_CMD)
         self.state_pub = node.publisher(keys.PLANNER_STATE)
@@ -68,6 +70,8 @@ class PlannerNode:
                     self._on_lane(item.msg)
                 elif item.topic is keys.TRACKER_TARGET:
                     self._on_target(item.key, item.msg)
+                elif item.topic is keys.TRACKER_OBJECTS:
+                    self._on_sightings(item.key, item.msg)
                 elif item.topic is keys.CAMERA_INFO:
                     self._on_camera_info(item.msg)
             waited_out = time.monotonic() - self.pending_since > sync_wait_s
@@ -114,6 +118,10 @@ class PlannerNode:
         self.last_seq_of[name] = max(self.last_seq_of.get(name, -1), target.seq)
         self.last_heard[name] = time.monotonic()
 
+    def _on_sightings(self, key: str, sightings: schema.Sightings) -> None:
+        # A tracker publishes a frame's sightings before its Target, so they are in before the frame is answered.
+        self.planner.observe_sightings(keys.tracker_name_of(key) or sightings.tracker or "?", sightings)
+
     def _synced(self) -> bool:
         """Every tracker that is alive, or spoke within the last second, has answered this frame."""
         seq = self.pending_lane.seq
@@ -124,6 +132,8 @@ class PlannerNode:
     def _answer(self) -> None:
         lane, self.pending_lane = self.pending_lane, None
         # Targets already here but not yet taken from their queue belong to this answer too.
+        while (got := self.sightings.take()) is not None:
+            self._on_sightings(got.key, got.msg)
         while (got := self.targets.take()) is not None:
             self._on_target(got.key, got.msg)
         while (got := self.infos.take()) is not None:  # a frame never runs ahead of its camera
@@ -177,11 +187,18 @@ class PlannerNode:
                      state.intersections_done)
         if force or signature != self.last_state:
             if signature[:2] != (self.last_state or (None, None))[:2]:
-                self.log.info("state %s%s (tracker %s, queue %s)", state.state,
-                              f" ({state.reason})" if state.reason else "", state.tracker or "-", state.queue)
+                self.log.info("state %s%s (tracker %s, queue %s)%s", state.state,
+                              f" ({state.reason})" if state.reason else "", state.tracker or "-", state.queue,
+                              self._obstacle_text(state))
             self.last_state = signature
             self.last_state_wall = time.monotonic()
             self.state_pub.put(state)
+
+    def _obstacle_text(self, state: schema.PlannerState) -> str:
+        seen = self.planner.obstacles.nearest
+        if state.reason != "obstacle_ahead" or seen is None:
+            return ""
+        return f": {seen.label} {seen.x_m:.2f} m ahead, {seen.y_m:+.2f} m left"
 
     def _publish_state_if_due(self) -> None:
         period = 1.0 / max(self.params.node.state_hz, 1e-3)

@@ -161,6 +161,16 @@ class Trail(_Group):
     bend_run_out_m: float
 
 
+class Obstacles(_Group):
+    enabled: bool
+    labels: list[str]
+    stop_m: float
+    half_width_m: float
+    min_frames: int
+    stale_s: float
+    clear_s: float
+
+
 class PlannerParams(_Group):
     trackers: Trackers
     watchdog: Watchdog
@@ -174,6 +184,7 @@ class PlannerParams(_Group):
     node: NodeParams
     robot: Robot
     trail: Trail
+    obstacles: Obstacles
 
 
 def load(params_file: Optional[str] = None, sets: Iterable[str] = ()) -> PlannerParams:

@@ -35,6 +35,7 @@ INPUTS_STALE = "inputs_stale"  # no fresh lane estimate, or no fresh tracker, fo
 LANE_LOST = "lane_lost"  # lane estimates keep coming but say "no estimate"
 LEADER_TOO_CLOSE = "leader_too_close"
 LEADER_LOST = "leader_lost"  # trackers are running but none has seen the leader for a while
+OBSTACLE_AHEAD = "obstacle_ahead"  # a detector sees an obstacle (a duckie) in our lane close ahead
 
 # --- events --------------------------------------------------------------------
 
@@ -42,6 +43,7 @@ EV_INPUTS_STALE = "inputs_stale"
 EV_LANE_LOST = "lane_lost"
 EV_LEADER_TOO_CLOSE = "leader_too_close"
 EV_LEADER_LOST = "leader_lost"
+EV_OBSTACLE_AHEAD = "obstacle_ahead"
 EV_AT_STOP_LINE_LEFT = "at_stop_line_left"  # the stop line is reached and the queue says LEFT
 EV_AT_STOP_LINE_RIGHT = "at_stop_line_right"
 EV_AT_STOP_LINE_STRAIGHT = "at_stop_line_straight"
@@ -58,6 +60,7 @@ EVENT_PRIORITY = (
     EV_INPUTS_STALE,
     EV_LANE_LOST,
     EV_LEADER_TOO_CLOSE,
+    EV_OBSTACLE_AHEAD,
     EV_LEADER_LOST,
     EV_AT_STOP_LINE_LEFT,
     EV_AT_STOP_LINE_RIGHT,
@@ -83,6 +86,7 @@ STOP_REASON = {
     EV_LANE_LOST: LANE_LOST,
     EV_LEADER_TOO_CLOSE: LEADER_TOO_CLOSE,
     EV_LEADER_LOST: LEADER_LOST,
+    EV_OBSTACLE_AHEAD: OBSTACLE_AHEAD,
 }
 
 
@@ -101,6 +105,10 @@ TABLE: tuple[Transition, ...] = (
                "lane estimates say 'no estimate' for too long and the leader's trail does not reach ahead "
                "(intersection paths do not need the lane)"),
     Transition(STATES, EV_LEADER_TOO_CLOSE, STOPPED, "gap below the stop distance"),
+    # Inside an intersection too: a stop there resumes the same path once clear.
+    Transition(STATES, EV_OBSTACLE_AHEAD, STOPPED,
+               "a detector sees an obstacle (duckie) in our lane within the stop distance, in several frames; "
+               "clears once it has not been seen for the hold time"),
     Transition((MOVING_IN_LANE, STOPPED), EV_LEADER_LOST, STOPPED,
                "leader not seen for too long (FOLLOWING has dropped to MOVING_IN_LANE by then); "
                "an approach or a turn in progress is finished first"),
