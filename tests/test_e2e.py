@@ -1,9 +1,10 @@
-"""End to end: sim, lane, two ArUco trackers and the planner, each a process, over a real router.
+"""End to end: sim, lane, the ArUco and DOLO trackers and the planner, each a process, over a real router.
 
 Lockstep on ETH_small_intersect. The test reads GroundTruth on the bus (the planner never does):
-the follower leaves an intersection with the leader's turn and never collides. Then the tracker
-in use is killed (the planner switches to the other without stopping), the other too (it stops),
-and one is started again (it follows again). No process crashes on the way.
+the follower leaves an intersection with the leader's turn and never collides. Then the trackers
+are swapped under it: ArUco killed (the planner goes on with DOLO, the follower's true speed never
+drops to zero), ArUco back and DOLO killed (it goes on with ArUco), DOLO back (it rejoins and takes
+over when ArUco goes again); last, with no tracker left, it stops. No process crashes on the way.
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ class Watch:
         self.follower_turns: list[str] = []
         self.collided = False
         self.state_log: list[schema.PlannerState] = []
+        self.speeds: list[float] = []  # the follower's true speed, every GroundTruth
 
     def pump(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -43,6 +45,7 @@ class Watch:
             if got is not None:
                 t = got.msg
                 self.truth = t
+                self.speeds.append(t.follower_speed_mps)
                 self.collided |= t.collision
                 for ev in t.events:
                     if ev.kind == "leave":
@@ -65,21 +68,39 @@ class Watch:
                              f"planner:\n{self.procs['planner'].output()[-2500:]}")
 
 
+class SpeedLog:
+    """The follower's true speed from ``Watch``'s GroundTruth, from a mark on."""
+
+    def __init__(self, w: Watch):
+        self.w, self.start = w, len(w.speeds)
+
+    def least(self) -> float:
+        return min(self.w.speeds[self.start:], default=float("nan"))
+
+
+def no_stop_since(w: Watch, mark: int) -> list:
+    """The STOPPED states the planner reported since ``mark``, other than for a leader too close."""
+    return [(s.state, s.reason, s.tracker) for s in w.state_log[mark:]
+            if s.state == "STOPPED" and s.reason != "leader_too_close"]
+
+
+@pytest.mark.timeout(480)  # four swaps in lockstep with two trackers; about 2-3 min on an idle 2-core box
 def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
-    # The process table's commands, as `duckiefollow up` runs them, on the test's router (stopped with it).
+    # The process table's commands, as `duckiefollow up --services sim,lane,aruco,dolo,planner` runs them, on
+    # the test's router (stopped with it): ArUco and DOLO side by side, ArUco preferred.
     pipe = router.pipeline
     procs = {
         "sim": pipe.start("sim", ["--map", "ETH_small_intersect", "--seed", "0", "--route", ROUTE,
                                   "--clock", "lockstep", "--no-exit-on-done"]),
         "lane": pipe.start("lane"),
-        "aruco": pipe.start("aruco", ["--name", "aruco"]),
-        "aruco_b": pipe.start("aruco", ["--name", "aruco_b"], name="aruco_b", node="tracker/aruco_b"),
-        "planner": pipe.start("planner", ["--policy", "prefer=aruco,aruco_b"]),
+        "aruco": pipe.start("aruco"),
+        "dolo": pipe.start("dolo"),
+        "planner": pipe.start("planner", ["--policy", "prefer=aruco,dolo"]),
     }
     with Node("test-e2e", router.args(), handle_signals=False) as node:
         w = Watch(node, procs)
         w.until("first frames and a planner that follows", lambda: w.state is not None and w.state.state == "FOLLOWING"
-                and set(w.state.trackers_alive) == {"aruco", "aruco_b"}, START_TIMEOUT_S)
+                and set(w.state.trackers_alive) == {"aruco", "dolo"}, START_TIMEOUT_S)
 
         # 1. Through the first intersection with the leader's turn, taken from what the leader did.
         w.until("the follower leaves an intersection", lambda: len(w.follower_turns) >= 1, 90.0)
@@ -87,30 +108,39 @@ def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
         assert not w.collided
         assert "took the default" not in procs["planner"].output(), "the turn came from the fallback, not the leader"
 
-        # 2. Kill the tracker in use while following: the planner takes the other one and keeps moving.
-        w.until("following with aruco", lambda: w.state.state == "FOLLOWING" and w.state.tracker == "aruco", 30.0)
-        mark = len(w.state_log)
-        procs.pop("aruco").stop()
-        w.until("the planner uses aruco_b", lambda: w.state.tracker == "aruco_b", 10.0)
-        w.pump(3.0)
-        after = w.state_log[mark:]
-        assert not [s for s in after if s.state == "STOPPED" and s.reason != "leader_too_close"], \
-            [(s.state, s.reason, s.tracker) for s in after]
-        assert w.truth.follower_speed_mps > 0.05, "still moving on the other tracker"
+        def swap(kill: str, to: str) -> None:
+            """Kill tracker ``kill`` while following on it: the planner goes on with ``to`` and the follower
+            never stops (its true speed stays above zero from the kill until 3 s after the switch)."""
+            w.until(f"following with {kill}", lambda: w.state.state == "FOLLOWING" and w.state.tracker == kill, 40.0)
+            mark, speed = len(w.state_log), SpeedLog(w)
+            procs.pop(kill).stop()
+            w.until(f"the planner uses {to}", lambda: w.state.tracker == to, 10.0)
+            w.pump(3.0)
+            assert not no_stop_since(w, mark), no_stop_since(w, mark)
+            assert speed.least() > 0.02, f"the follower stopped for the switch to {to}: least speed {speed.least()}"
+            assert kill not in w.state.trackers_alive
 
-        # 3. Kill the other one too: the planner stops and the follower comes to rest.
-        procs.pop("aruco_b").stop()
+        # 2. Kill ArUco mid-route: the planner goes on with DOLO without stopping.
+        swap("aruco", "dolo")
+        # 3. ArUco back (preferred again); then kill DOLO while ArUco leads: nothing changes for the follower.
+        procs["aruco"] = pipe.start("aruco", name="aruco2")
+        w.until("the planner takes ArUco again", lambda: w.state.tracker == "aruco", 40.0)
+        mark, speed = len(w.state_log), SpeedLog(w)
+        procs.pop("dolo").stop()
+        w.until("DOLO is gone from the planner's view", lambda: "dolo" not in w.state.trackers_alive, 10.0)
+        w.pump(3.0)
+        assert not no_stop_since(w, mark) and w.state.tracker == "aruco"
+        assert speed.least() > 0.02, f"the follower stopped when DOLO died: least speed {speed.least()}"
+        # 4. DOLO started again rejoins: alive to the planner, and it takes over when ArUco goes once more.
+        procs["dolo"] = pipe.start("dolo", name="dolo2")
+        w.until("DOLO rejoins", lambda: "dolo" in w.state.trackers_alive, 40.0)
+        swap("aruco", "dolo")
+
+        # 5. Kill the last tracker too: the planner stops and the follower comes to rest.
+        procs.pop("dolo").stop()
         w.until("the planner stops with no tracker", lambda: w.state.state == "STOPPED", 5.0)
         assert w.state.reason == "inputs_stale", w.state.reason
         w.until("the follower stands still", lambda: w.truth.follower_speed_mps < 0.01, 10.0)
-
-        # 4. Start one again: the planner takes it and follows again.
-        procs["aruco"] = pipe.start("aruco", ["--name", "aruco"], name="aruco2")
-        w.until("the planner moves again", lambda: w.state.state in ("FOLLOWING", "MOVING_IN_LANE",
-                                                                      "APPROACHING_INTERSECTION")
-                and w.state.tracker == "aruco", 40.0)
-        w.until("the follower moves again", lambda: w.truth.follower_speed_mps > 0.05, 10.0)
-        w.pump(2.0)
         assert not w.collided
         for name, proc in procs.items():
             assert proc.alive(), f"{name} died:\n{proc.output()[-3000:]}"
