@@ -195,6 +195,9 @@ def summarize(rows: list[Row], lo: float, hi: float) -> dict:
         "corner_px": _median_abs(r.corner_error_px for r in found),
         "ambiguous_share": (sum(r.ambiguous for r in found) / len(found)) if found else None,
         "not_visible_frames": len(unseen), "false_detections": sum(r.found for r in unseen),
+        # Like for like across modes: the frames where the marker is visible, whatever the mode's rule.
+        "marker_visible_frames": sum(r.marker_visible for r in rows if lo <= r.distance_m < hi),
+        "detected_marker_visible": sum(r.found and r.marker_visible for r in rows if lo <= r.distance_m < hi),
     }
 
 
@@ -263,11 +266,12 @@ def _med_p90(median, p90, digits: int, unit: str) -> str:
     return f"{median:.{digits}f}{unit} ({p90:.{digits}f})"
 
 
+def _rate_of(found: int, frames: int) -> str:
+    return f"{100 * found / frames:.1f} % ({found}/{frames})" if frames else "–"
+
+
 def _rate(s: dict) -> str:
-    rate = s["detection_rate"]
-    if rate is None:
-        return "–"
-    return f"{100 * rate:.1f} % ({s['detected']}/{s['visible_frames']})"
+    return _rate_of(s["detected"], s["visible_frames"])
 
 
 def compare_bands(rows: list[Row], max_range: float) -> list[dict]:
@@ -297,7 +301,9 @@ def compare_markdown(rows: dict[str, list[Row]], speeds: dict[str, list[tuple[st
         "| | " + " | ".join(head) + " |",
         "|---|" + "---|" * len(cols),
         "| leader counted visible when | " + " | ".join(VISIBLE_LABEL[visible_by(n)] for n, _ in cols) + " |",
-        "| detection rate (visible) | " + " | ".join(_rate(s) for _, s in cols) + " |",
+        "| detection rate (by that rule) | " + " | ".join(_rate(s) for _, s in cols) + " |",
+        "| detection rate where the marker is visible (same frames for all) | "
+        + " | ".join(_rate_of(s["detected_marker_visible"], s["marker_visible_frames"]) for _, s in cols) + " |",
         "| distance error, cm | " + " | ".join(_med_p90(s["distance_cm"], s["distance_p90_cm"], 2, "")
                                              for _, s in cols) + " |",
         "| bearing error, ° | " + " | ".join(_med_p90(s["bearing_deg"], s["bearing_p90_deg"], 2, "")

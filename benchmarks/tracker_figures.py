@@ -87,29 +87,29 @@ def figure4(rows: dict[str, list[ta.Row]], path: Path, title: str, start: Option
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
     axes[0].legend(loc="upper right", fontsize=7, ncol=2 + len(names), markerscale=3)
-    # Where each mode tracked, lost, or could not see the leader; the leader's intersections.
+    # Per mode where it tracked (light) and lost (full colour) the leader; where the leader was not
+    # in view; the leader's intersections, with its turn.
     strip = axes[-1]
-    lanes = [("leader in intersection", np.array([first[i].leader_in_intersection for i in idx]), "0.6")]
+    lanes = [("leader in intersection", [(np.array([first[i].leader_in_intersection for i in idx]), "0.6")])]
     for k, name in enumerate(names):
         r = [rows[name][i] for i in idx]
+        c = ta.colour(name, k)
         rule = ta.VISIBLE_LABEL[ta.visible_by(name)]
-        lanes.append((f"{name}: lost ({rule})", np.array([x.visible and not x.found for x in r]), ta.colour(name, k)))
-    lanes.append(("leader not in view", ~truth_seen, "0.8"))
-    for y, (label, mask, c) in enumerate(lanes):
-        strip.broken_barh(spans(t, mask), (y - 0.4, 0.8), color=c)
-    for k, name in enumerate(names):
-        y = 1 + k
-        found = np.array([rows[name][i].found for i in idx])
-        strip.plot(t[found], np.full(found.sum(), y + 0.42), linestyle="none", marker="|", markersize=3,
-                   color=ta.colour(name, k), alpha=0.5)
+        lanes.append((f"{name}: found / lost\n(lost: {rule})",
+                      [(np.array([x.found for x in r]), matplotlib.colors.to_rgba(c, 0.3)),
+                       (np.array([x.visible and not x.found for x in r]), c)]))
+    lanes.append(("leader not in view", [(~truth_seen, "0.8")]))
+    for y, (_, parts) in enumerate(lanes):
+        for mask, c in parts:
+            strip.broken_barh(spans(t, mask), (y - 0.4, 0.8), color=c, linewidth=0)
     for i in idx:
         if first[i].leader_turn:
-            strip.annotate(first[i].leader_turn[0], (first[i].stamp, 0), fontsize=7, ha="center", va="center",
-                           color="w", fontweight="bold")
-    strip.set_yticks(range(len(lanes)), [label for label, _, _ in lanes], fontsize=7)
+            strip.annotate(first[i].leader_turn[0], (first[i].stamp, 0), xytext=(3, 0), textcoords="offset points",
+                           fontsize=8, ha="left", va="center", color="w", fontweight="bold")
+    strip.set_yticks(range(len(lanes)), [label for label, _ in lanes], fontsize=7)
     strip.set_ylim(-0.6, len(lanes) - 0.4)
     strip.invert_yaxis()
-    strip.set_xlabel("sim time (s); shaded above: where each mode lost the leader; ticks: found")
+    strip.set_xlabel("sim time (s); shaded above: where each mode lost the leader")
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
