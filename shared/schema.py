@@ -160,6 +160,9 @@ class CameraInfo(Stamped, kw_only=True):
     camera_height_m: Positive  # optical centre above the ground
     camera_pitch_rad: float  # downward tilt of the optical axis, positive looks down
     camera_forward_m: float = 0.0  # optical centre ahead of the axle centre
+    # The source steps only when the Command answering its frame has come (the sim's lockstep
+    # clock): nothing downstream need keep a wall-clock deadline, since time waits for it.
+    lockstep: bool = False
 
     def check(self) -> None:
         if self.K[0] <= 0 or self.K[4] <= 0:

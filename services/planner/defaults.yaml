@@ -95,6 +95,9 @@ manoeuvre:
 
 node:
   sync_wait_s: 0.05           # wait this long (wall) for alive trackers to answer the lane's frame
+  # ... and this long when CameraInfo says the source is in lockstep (the sim waits for our Command, up
+  # to its command_timeout_s of 1 s): a loaded machine then gives the same episode as an idle one.
+  lockstep_sync_wait_s: 0.5
   state_hz: 1.0               # PlannerState is published on change and at this rate
 
 robot:

@@ -2,10 +2,12 @@
 PlannerState out.
 
 One Command per lane frame, answering that frame's seq and stamp. Before
-answering frame N it waits (at most ``node.sync_wait_s``) until every live
-tracker has published its Target for frame N, so in lockstep the planner sees
-the same inputs every run. A wall-clock watchdog stops the robot when lane
-frames stop coming; everything else (stale or vanished trackers) is the core's
+answering frame N it waits (at most ``node.sync_wait_s``, or
+``node.lockstep_sync_wait_s`` when CameraInfo says the source is in lockstep)
+until every live tracker has published its Target for frame N, so in lockstep
+the planner sees the same inputs every run, however loaded the machine. A
+wall-clock watchdog stops the robot when lane frames stop coming (not in
+lockstep, where time waits for the planner); everything else (stale or vanished trackers) is the core's
 business, in frame time. Nothing a message can contain may take the node down:
 a fault in the core is logged and answered with a stop.
 
@@ -56,11 +58,11 @@ class PlannerNode:
         self.last_answer: Optional[tuple[int, float]] = None
         self.faults = 0
         self.warned_no_camera = False
+        self.lockstep = False  # CameraInfo.lockstep: the source waits for our Command, no wall deadline
 
     # --- the loop -------------------------------------------------------------
 
     def run(self) -> None:
-        sync_wait_s = self.params.node.sync_wait_s
         self.log.info("planner up: policy %s, target gap %.2f m; waiting for CameraInfo", self.planner.trackers.policy,
                       self.params.gap.target_m)
         for item in self.node.events(timeout=0.01):
@@ -74,7 +76,7 @@ class PlannerNode:
                     self._on_sightings(item.key, item.msg)
                 elif item.topic is keys.CAMERA_INFO:
                     self._on_camera_info(item.msg)
-            waited_out = time.monotonic() - self.pending_since > sync_wait_s
+            waited_out = time.monotonic() - self.pending_since > self._sync_wait_s()
             if self.pending_lane is not None and (self._synced() or waited_out):
                 self._answer()
             self._watchdog()
@@ -97,7 +99,16 @@ class PlannerNode:
             self.log.info("tracker %s %s", name, "is alive" if up else "vanished")
             self.planner.set_tracker_alive(name, up)
 
+    def _sync_wait_s(self) -> float:
+        node = self.params.node
+        return node.lockstep_sync_wait_s if self.lockstep else node.sync_wait_s
+
     def _on_camera_info(self, info: schema.CameraInfo) -> None:
+        if info.lockstep != self.lockstep:
+            self.lockstep = info.lockstep
+            self.log.info("CameraInfo: the source %s", "is in lockstep: no wall-clock watchdog, trackers waited "
+                          f"for up to {self.params.node.lockstep_sync_wait_s} s" if info.lockstep
+                          else "runs in real time: wall-clock watchdog on")
         known = self.planner.camera_forward_m
         if info.camera_forward_m == known:
             return
@@ -171,7 +182,8 @@ class PlannerNode:
         del old
 
     def _watchdog(self) -> None:
-        if self.stale_tripped or self.last_answer is None:
+        # In lockstep the sim does not step until we answer: a slow lane frame stalls time, not the robot.
+        if self.stale_tripped or self.last_answer is None or self.lockstep:
             return
         if time.monotonic() - self.last_lane_wall > self.params.watchdog.stale_s:
             self.stale_tripped = True

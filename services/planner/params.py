@@ -142,6 +142,7 @@ class Manoeuvre(_Group):
 
 class NodeParams(_Group):
     sync_wait_s: float
+    lockstep_sync_wait_s: float
     state_hz: float
 
 

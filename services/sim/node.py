@@ -93,7 +93,7 @@ class SimService:
         self.summary = EpisodeSummary(map_name=self._snapshot.map_name, seed=self._snapshot.seed,
                                       route=self._snapshot.route)
         self._done_at: Optional[float] = None
-        self.infos.put(self.world.camera_info(self.seq, float(self.world.sim.timestamp)))
+        self.infos.put(self.world.camera_info(self.seq, float(self.world.sim.timestamp), self.clock == "lockstep"))
         self._event("reset", f"start {self.world.follower_pose()}, leader gap {self.world.episode.gap_m} m")
         log.info("episode: map %s, seed %d, route %s, %s clock", self._snapshot.map_name, self._snapshot.seed,
                  self._snapshot.route or "(none)", self.clock)
@@ -139,7 +139,7 @@ class SimService:
                                      encoding=self.encoding, data=data))
         every = self.params.camera.info_every_frames
         if every > 0 and seq % every == 0 and seq > 0:
-            self.infos.put(world.camera_info(seq, stamp))
+            self.infos.put(world.camera_info(seq, stamp, self.clock == "lockstep"))
         self._episode_events(truth)
         events = self.summary.add(truth)
         for event in events:

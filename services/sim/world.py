@@ -219,11 +219,12 @@ class World:
         p = self.leader_bot.pos
         return schema.Pose2D(x=float(p[0]), y=float(-p[2]), theta=wrap_angle(self.leader_bot.angle))
 
-    def camera_info(self, seq: int = 0, stamp: float = 0.0) -> schema.CameraInfo:
+    def camera_info(self, seq: int = 0, stamp: float = 0.0, lockstep: bool = False) -> schema.CameraInfo:
         cam = self.camera
         return schema.CameraInfo(seq=seq, stamp=stamp, width=cam.width, height=cam.height,
                                  K=[float(k) for k in cam.K.ravel()], D=[], camera_height_m=cam.height_m,
-                                 camera_pitch_rad=math.radians(cam.pitch_deg), camera_forward_m=cam.forward_m)
+                                 camera_pitch_rad=math.radians(cam.pitch_deg), camera_forward_m=cam.forward_m,
+                                 lockstep=lockstep)
 
     def truth(self, seq: int = 0) -> schema.GroundTruth:
         """Ground truth for the frame rendered now; takes the events since the last call."""
