@@ -102,4 +102,4 @@ def test_a_router_port_in_use_is_a_clear_error(spawn, router):
 def test_unknown_service_is_a_clear_error(spawn, tmp_path):
     up = spawn([sys.executable, "-m", "tools.cli", "up", "--services", "lane,warp_drive"], "up_bad")
     assert up.wait(20) == 2
-    assert "no service 'warp_drive'" in up.output() and "known: sim, lane, aruco, planner" in up.output()
+    assert "no service 'warp_drive'" in up.output() and "known: sim, lane, aruco, dolo, planner" in up.output()
