@@ -43,3 +43,21 @@ def test_render_draws_the_marker_and_a_text_panel_below_the_frame():
     assert picture[48:].any(), "the panel has text"
     sheet = contact_sheet([picture] * 4)
     assert sheet.shape[1] == 3 * int(64 * 0.75)
+
+
+def test_render_draws_a_detectors_leader_box_and_the_duckies_it_saw():
+    join = FrameJoin()
+    image, lane, _, command = _frame_messages(4)
+    box = schema.Box(x0=30, y0=5, x1=60, y1=40, label="duckiebot")
+    dolo = schema.Target(seq=4, tracker="dolo", found=True, distance_m=0.5, box=box)
+    duckie = schema.Sighting(label="duckie", score=0.8, box=schema.Box(x0=2, y0=30, x1=12, y1=44), distance_m=0.3,
+                             bearing_rad=0.2, x_m=0.3, y_m=0.06)
+    leader = schema.Sighting(label="duckiebot", score=0.9, box=box, distance_m=0.6, bearing_rad=0.0, x_m=0.6, y_m=0.0,
+                             is_leader=True)
+    for msg in (image, lane, dolo, schema.Sightings(seq=4, tracker="dolo", objects=[duckie, leader])):
+        join.add(msg)
+    entry = join.add(command)
+    assert entry["sightings"]["dolo"].objects[0] is duckie
+    picture = render(entry, None)
+    assert (picture[20, 30] != 90).any(), "the leader's box is drawn"
+    assert (picture[37, 2] != 90).any(), "the duckie's box is drawn"

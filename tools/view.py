@@ -3,8 +3,9 @@
     duckiefollow view -o runs/demo            # until Ctrl-C or the sim's episode ends
 
 Writes `<out>.mp4` (the follower's camera with what each service made of that
-frame: the tracker's marker and gap, the lane estimate, the planner's state and
-queue, and the ground truth beside them) and `<out>.png`, a sheet of frames
+frame: each tracker's marker or box and gap, the duckies and other robots a
+detector saw, the lane estimate, the planner's state and queue, and the ground
+truth beside them) and `<out>.png`, a sheet of frames
 sampled along the run, for a look without a video player. It only listens: it
 never slows the pipeline (images are latest-only; a frame it could not keep up
 with is skipped).
@@ -28,6 +29,7 @@ from shared.images import FrameError, to_bgr
 PANEL_H = 88
 SHEET_FRAMES = 12
 GREEN, RED, WHITE, YELLOW, CYAN = (80, 220, 80), (60, 60, 255), (255, 255, 255), (0, 220, 255), (255, 220, 0)
+ORANGE, GREY = (0, 140, 255), (170, 170, 170)
 
 
 class FrameJoin:
@@ -42,9 +44,11 @@ class FrameJoin:
         if isinstance(msg, schema.PlannerState):
             self.state = msg
             return None
-        entry = self.frames.setdefault(msg.seq, {"targets": {}})
+        entry = self.frames.setdefault(msg.seq, {"targets": {}, "sightings": {}})
         if isinstance(msg, schema.Target):
             entry["targets"][msg.tracker] = msg
+        elif isinstance(msg, schema.Sightings):
+            entry["sightings"][msg.tracker] = msg
         else:
             entry[type(msg).__name__] = msg
         while len(self.frames) > self.keep:
@@ -63,13 +67,30 @@ def render(entry: dict, state: Optional[schema.PlannerState]) -> np.ndarray:
     image: schema.Image = entry["Image"]
     frame = to_bgr(image).copy()
     h, w = frame.shape[:2]
+    # What detectors saw besides the leader: duckies (obstacles) in orange, other duckiebots in grey.
+    for sightings in entry.get("sightings", {}).values():
+        for seen in sightings.objects:
+            if seen.is_leader:
+                continue
+            b = seen.box
+            colour = ORANGE if seen.label == "duckie" else GREY
+            cv2.rectangle(frame, (int(b.x0), int(b.y0)), (int(b.x1), int(b.y1)), colour, 1, cv2.LINE_AA)
+            _text(frame, f"{seen.label} {seen.distance_m:.2f} m", (int(b.x0), max(12, int(b.y0) - 4)), colour, 0.4)
     for target in entry["targets"].values():
-        if target.found and target.corners:
+        if not target.found:
+            continue
+        if target.corners:
             pts = np.round(np.array(target.corners)).astype(np.int32)
             cv2.polylines(frame, [pts], True, GREEN, 2, cv2.LINE_AA)
             x, y = pts[:, 0].min(), pts[:, 1].min() - 6
-            label = f"{target.tracker} {target.distance_m:.2f} m {math.degrees(target.bearing_rad):+.0f}deg"
-            _text(frame, label, (int(x), int(y)), GREEN)
+        elif target.box is not None:  # a detector's box (DOLO)
+            b = target.box
+            cv2.rectangle(frame, (int(b.x0), int(b.y0)), (int(b.x1), int(b.y1)), CYAN, 2, cv2.LINE_AA)
+            x, y = b.x0, b.y0 - 6
+        else:
+            continue
+        label = f"{target.tracker} {target.distance_m:.2f} m {math.degrees(target.bearing_rad):+.0f}deg"
+        _text(frame, label, (int(x), max(12, int(y))), GREEN if target.corners else CYAN)
     panel = np.zeros((PANEL_H, w, 3), np.uint8)
     cmd: schema.Command = entry["Command"]
     line1 = (f"seq {image.seq}  t={image.stamp:6.1f}s   "
@@ -124,6 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         for topic in (keys.CAMERA_IMAGE, keys.LANE, keys.PLANNER_CMD, keys.PLANNER_STATE):
             node.subscribe(topic)
         node.subscribe(keys.TRACKER_TARGET, tracker="*")
+        node.subscribe(keys.TRACKER_OBJECTS, tracker="*")
         node.subscribe(keys.SIM_TRUTH)
         node.subscribe(keys.SIM_EPISODE)
         started = time.monotonic()
