@@ -101,10 +101,10 @@ def _wrap_deg(rad: float) -> float:
 TIMING_FRAMES_PER_RECORDING = 200  # consecutive, so the search window behaves as live
 
 
-def _row(path: Path, frame, est, mode_name: str, ms: float) -> Row:
+def _row(recording: str, frame, est, mode_name: str, ms: float) -> Row:
     truth = frame.truth
     visible = bool(getattr(truth, visible_by(mode_name)))
-    row = Row(path.name, frame.image.seq, truth.leader_distance_m, visible, est.found, ambiguous=est.ambiguous,
+    row = Row(recording, frame.image.seq, truth.leader_distance_m, visible, est.found, ambiguous=est.ambiguous,
               stamp=frame.image.stamp, leader_visible=truth.leader_visible, marker_visible=truth.marker_visible,
               bearing_rad=truth.leader_bearing_rad, yaw_rad=truth.leader_yaw_rad, processing_ms=ms,
               leader_in_intersection=truth.leader_in_intersection,
@@ -127,10 +127,13 @@ def evaluate_modes(paths: list[Path], setups: dict[str, tuple[modes.Mode, dict]]
     """Every mode of ``setups`` (name -> (mode, its group)) on the very same frames, in order,
     each with a fresh estimator per recording (history as live). Returns each mode's rows (one
     per frame with truth, the same frames in the same order for every mode) and the first
-    ``timing_frames`` frames of each recording, for ``time_frames``."""
+    ``timing_frames`` frames of each recording, for ``time_frames``. A row's recording is the
+    file's name, with its folder's where two recordings have the same name."""
     rows: dict[str, list[Row]] = {name: [] for name in setups}
     frames = []
-    for path in paths:
+    names = [p.name for p in paths]
+    labels = [p.name if names.count(p.name) == 1 else f"{p.parent.name}/{p.name}" for p in paths]
+    for path, label in zip(paths, labels):
         estimators = {name: mode.build(group) for name, (mode, group) in setups.items()}
         kept = 0
         for frame in frames_with_truth(path):
@@ -145,7 +148,7 @@ def evaluate_modes(paths: list[Path], setups: dict[str, tuple[modes.Mode, dict]]
                 start = time.perf_counter()
                 est = estimator.estimate(bgr, camera, frame.image.stamp)
                 ms = (time.perf_counter() - start) * 1000.0
-                rows[name].append(_row(path, frame, est, name, ms))
+                rows[name].append(_row(label, frame, est, name, ms))
     return rows, frames
 
 
@@ -255,7 +258,7 @@ def markdown(summary_1m: dict, bands: list[dict], false_positives: int, not_visi
 
 def _threads(group: dict, mode_name: str) -> str:
     threads = Threads.from_params(group.get("threads"))
-    if modes.MODES.get(mode_name) is not None and "onnx" in modes.MODES[mode_name].factory:
+    if "onnx_intra_op" in (group.get("threads") or {}):  # a neural mode's group names its onnxruntime threads
         return f"{threads.onnx_intra_op} onnx + {threads.opencv} OpenCV"
     return f"{threads.opencv} OpenCV"
 
@@ -483,7 +486,7 @@ def main(argv: Optional[list[str]] = None) -> int:
         title = TITLES.get(name, f"{name} tracker vs sim ground truth")
     else:
         table = compare_markdown(rows_by_mode, speeds, {n: g for n, (_, g) in setups.items()}, args.max_range)
-        title = f"{' vs '.join(setups)} vs sim ground truth (same frames)"
+        title = f"{' and '.join(setups)} against sim ground truth, on the same frames"
     print(table)
     if args.markdown:
         args.markdown.parent.mkdir(parents=True, exist_ok=True)

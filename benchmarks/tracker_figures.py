@@ -109,7 +109,8 @@ def figure4(rows: dict[str, list[ta.Row]], path: Path, title: str, start: Option
     strip.set_yticks(range(len(lanes)), [label for label, _ in lanes], fontsize=7)
     strip.set_ylim(-0.6, len(lanes) - 0.4)
     strip.invert_yaxis()
-    strip.set_xlabel("sim time (s); shaded above: where each mode lost the leader")
+    strip.set_xlabel("sim time (s). Strips: light = found, dark = lost (visible by the mode's rule, not found; "
+                     "shaded above too), blank = not visible by its rule", fontsize=8)
     fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
