@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 
 from services.planner import state_machine as sm
+from services.planner.obstacle_watch import ObstacleWatch, path_offset
 from shared import schema
 from tests.test_planner_states import DT, Rig
 
@@ -125,7 +126,12 @@ def test_an_obstacle_inside_the_intersection_stops_the_turn_and_it_resumes_the_s
     rig.stop_at = rig.p.odom.distance + 0.5
     rig.until((sm.APPROACHING_INTERSECTION, sm.EV_AT_STOP_LINE_LEFT, sm.TURNING_LEFT))
     rig.leader_at = None  # the leader gone round the corner: no other reason to stop
-    frames(rig, 4, sighting(0.3))
+    frames(rig, 1)
+    # On the arc we are turning along (the corridor bends with our curvature), 0.3 m ahead.
+    watch = rig.p.obstacles
+    on_path = path_offset(0.3 + watch.camera_forward_m, watch.curvature)
+    assert on_path is not None and on_path > 0.02, "turning left"
+    frames(rig, 4, sighting(0.3, on_path))
     assert (rig.p.fsm.state, rig.p.fsm.reason) == (sm.STOPPED, sm.OBSTACLE_AHEAD)
     frames(rig, round(1.2 * rig.params.obstacles.clear_s / DT))
     assert (sm.STOPPED, sm.EV_RESUME_LEFT, sm.TURNING_LEFT) in rig.history
@@ -136,3 +142,22 @@ def test_disabled_does_nothing():
     frames(rig, 30, sighting(0.2))
     assert rig.p.fsm.state == sm.FOLLOWING
     assert sm.EV_OBSTACLE_AHEAD not in {e for _, e, _ in rig.history}
+
+
+def test_the_corridor_bends_with_our_own_curvature():
+    from services.planner.params import load
+
+    watch = ObstacleWatch(load().obstacles)
+    beside = schema.Sighting(label="duckie", score=0.9, box=schema.Box(x0=0, y0=0, x1=5, y1=5), distance_m=0.36,
+                             bearing_rad=0.14, x_m=0.35, y_m=0.05)
+    assert watch.is_obstacle(beside), "straight ahead, 5 cm left: in our corridor"
+    watch.drive(0.2, -1.0)  # a right curve of radius 0.2 m: at 0.35 m ahead the path is far to the right
+    assert not watch.is_obstacle(beside)
+    on_the_curve = path_offset(0.35, -2.5)  # radius 0.4 m
+    assert on_the_curve is not None and on_the_curve < -0.15
+    inside = schema.Sighting(label="duckie", score=0.9, box=schema.Box(x0=0, y0=0, x1=5, y1=5), distance_m=0.25,
+                             bearing_rad=-0.5, x_m=0.18, y_m=path_offset(0.18, -5.0))
+    assert watch.is_obstacle(inside), "on the arc we drive"
+    watch.drive(0.0, 0.0)  # standing still keeps the curvature we stopped with
+    assert watch.curvature == -5.0
+    assert path_offset(0.5, 5.0) is None  # a tight arc never reaches that far ahead

@@ -61,13 +61,13 @@ class Planner:
         # The camera's place is set below, or by the first CameraInfo; no fix is placed before (step stops).
         self.trail = LeaderTrail(0.0, params.trail.spacing_m, params.trail.max_age_s)
         self.camera_forward_m: Optional[float] = None
+        self.obstacles = ObstacleWatch(params.obstacles)
         if camera_forward_m is not None:
             self.set_camera_forward(camera_forward_m)
         self.stop_lines = StopLineCountdown(params.intersection)
         self.lanes = LaneWatch(params.road)
         self.grid = self.lanes.grid  # the roads' directions in the odometry frame, from good lane estimates
         self.leader_watch = LeaderWatch(params.gap, params.leader)
-        self.obstacles = ObstacleWatch(params.obstacles)
         self.law = CommandLaw(params, self.odom, self.lanes, self.trail)
         self.actions = EnterActions(params, self.queue, self.detector, self.stop_lines, self.lanes, self.odom,
                                     self.law)
@@ -86,7 +86,7 @@ class Planner:
 
     def observe_sightings(self, name: str, sightings: schema.Sightings) -> None:
         """Everything tracker ``name`` saw in one frame (tracker.objects): the obstacle check reads it."""
-        self.obstacles.observe(name, sightings)
+        self.obstacles.observe(name, sightings)  # judged against the path of the last command
 
     def set_tracker_alive(self, name: str, alive: bool) -> None:
         self.trackers.set_alive(name, alive)
@@ -96,6 +96,7 @@ class Planner:
         self.camera_forward_m = camera_forward_m
         self.detector.camera_forward_m = camera_forward_m
         self.trail.camera_forward_m = camera_forward_m
+        self.obstacles.camera_forward_m = camera_forward_m
 
     def inputs_stale(self) -> tuple[schema.Command, schema.PlannerState]:
         """The node's wall-clock watchdog tripped (no lane frames): stop now."""
@@ -142,6 +143,7 @@ class Planner:
 
         v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.crossing.path, self._last_cmd[1])
         self._last_cmd = (v, omega)
+        self.obstacles.drive(v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
         return cmd, self.state_msg(lane.seq, lane.stamp)
 

@@ -122,7 +122,8 @@ obstacles:
   enabled: true
   labels: [duckie]            # the detector classes that stop us (other duckiebots are traffic, not obstacles)
   stop_m: 0.40                # camera to the object's centre, ahead; the robot still rolls ~0.1 m after the stop
-  half_width_m: 0.10          # |left| below this is our corridor: half our body (0.065) plus a duckie's half width
+  half_width_m: 0.10          # this close to the arc we drive (our curvature) is our corridor: half our body
+                              # (0.065) plus a duckie's half width
   min_frames: 3               # seen in this many fresh frames before it stops us (one frame is a false alarm)
   stale_s: 0.25               # sightings older than this (frame time) are not used: about 7 frames at 30 Hz
   clear_s: 1.0                # not seen in the frames of this long: all clear (frames must keep coming)

@@ -2,12 +2,13 @@
 
 A sighting is an obstacle when its label is one of ``obstacles.labels``, it is
 not the leader, it stands within ``stop_m`` ahead of the camera and inside our
-corridor, ``|y_m| < half_width_m``. The corridor is straight ahead in the
-camera frame, not bent along the lane estimate: within 0.4 m that is the path
-we are about to drive on a straight road, and on curve tiles the lane
-estimate's heading is too far off (24 deg median, docs/lane.md) to bend it by.
-A duckie beside the lane on a curve may therefore stop us briefly; one in the
-other lane (0.23 m to the left) does not.
+corridor: less than ``half_width_m`` from the path we are driving. That path is
+the arc of our own curvature (the last command's yaw rate over its speed, held
+while we stand), from the axle: straight on a straight road, bent round a
+curve. Not the lane estimate's heading, which on curve tiles is too far off
+(24 deg median, docs/lane.md) to bend it by. A straight corridor stopped the
+follower for good beside a bend of loop_obstacles, for a duckie the route keeps
+0.13 m clear of; one in the other lane (0.23 m to the left) never stops us.
 
 The latch sets once obstacles were seen in ``min_frames`` fresh frames (a
 single frame is a false alarm) and releases once frames have kept coming for
@@ -34,18 +35,42 @@ class _Frame:
     nearest: Optional[schema.Sighting]  # the nearest obstacle in that frame, None: none
 
 
+MIN_RADIUS_M = 0.15  # no tighter path than this (a Duckietown right turn is about 0.18 m)
+
+
+def path_offset(x_m: float, curvature: float) -> Optional[float]:
+    """How far left of straight ahead an arc of this curvature (1/m, + left) from the axle is at ``x_m``
+    ahead of the axle; None where the arc never gets that far ahead (it has turned away)."""
+    kx = curvature * x_m
+    if abs(kx) >= 1.0:
+        return None
+    if abs(curvature) < 1e-6:
+        return 0.0
+    return (1.0 - (1.0 - kx * kx) ** 0.5) / curvature
+
+
 class ObstacleWatch:
     def __init__(self, p: Obstacles):
         self.p = p
+        self.curvature = 0.0  # of the path we drive (1/m, + left), set by the planner each step
+        self.camera_forward_m = 0.0  # the camera ahead of the axle, where the arc starts
         self.blocked = False
         self.nearest: Optional[schema.Sighting] = None  # the last obstacle seen (for logs)
         self._frames: dict[tuple[str, int], _Frame] = {}
         self._last_frame: Optional[float] = None  # stamp of the newest fresh frame
         self._last_hit: Optional[float] = None  # ... and of the newest one with an obstacle
 
+    def drive(self, linear_mps: float, angular_radps: float) -> None:
+        """The command we drive by: its curvature bends the corridor. Standing still keeps the last one."""
+        if abs(linear_mps) > 0.02:
+            limit = 1.0 / MIN_RADIUS_M
+            self.curvature = max(-limit, min(limit, angular_radps / linear_mps))
+
     def is_obstacle(self, s: schema.Sighting) -> bool:
-        return (s.label in self.p.labels and not s.is_leader and 0.0 < s.x_m <= self.p.stop_m
-                and abs(s.y_m) < self.p.half_width_m)
+        if s.label not in self.p.labels or s.is_leader or not 0.0 < s.x_m <= self.p.stop_m:
+            return False
+        centre = path_offset(s.x_m + self.camera_forward_m, self.curvature)
+        return centre is not None and abs(s.y_m - centre) < self.p.half_width_m
 
     def observe(self, tracker: str, msg: schema.Sightings) -> None:
         if not self.p.enabled:
