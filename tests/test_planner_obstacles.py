@@ -161,3 +161,20 @@ def test_the_corridor_bends_with_our_own_curvature():
     watch.drive(0.0, 0.0)  # standing still keeps the curvature we stopped with
     assert watch.curvature == -5.0
     assert path_offset(0.5, 5.0) is None  # a tight arc never reaches that far ahead
+
+
+def test_where_the_leaders_trail_runs_past_an_object_the_trail_is_the_corridor():
+    from services.planner.params import load
+
+    watch = ObstacleWatch(load().obstacles)
+    ahead = sighting(0.35, 0.05)
+    # The leader veered left in front of it (15 cm left of it where it stands): not on our way.
+    veer = [(0.05 + 0.01 * i, 0.008 * i) for i in range(60)]
+    watch.follow_path(veer)
+    assert max(x for x, _ in veer) > 0.35 and not watch.is_obstacle(ahead)
+    # The leader drove straight through where it stands: it is.
+    watch.follow_path([(0.05 + 0.01 * i, 0.04) for i in range(60)])
+    assert watch.is_obstacle(ahead)
+    # A trail that ends before the object says nothing about it: the arc of our curvature decides.
+    watch.follow_path([(0.05 + 0.01 * i, 0.3) for i in range(10)])
+    assert watch.is_obstacle(ahead)

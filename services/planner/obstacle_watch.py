@@ -2,13 +2,14 @@
 
 A sighting is an obstacle when its label is one of ``obstacles.labels``, it is
 not the leader, it stands within ``stop_m`` ahead of the camera and inside our
-corridor: less than ``half_width_m`` from the path we are driving. That path is
-the arc of our own curvature (the last command's yaw rate over its speed, held
-while we stand), from the axle: straight on a straight road, bent round a
-curve. Not the lane estimate's heading, which on curve tiles is too far off
-(24 deg median, docs/lane.md) to bend it by. A straight corridor stopped the
-follower for good beside a bend of loop_obstacles, for a duckie the route keeps
-0.13 m clear of; one in the other lane (0.23 m to the left) never stops us.
+corridor: less than ``half_width_m`` from the path we are about to drive. That
+path is the leader's trail (services/planner/trail.py: where the leader has
+driven, which is where we follow) wherever it reaches past the object; else the
+arc of our own curvature (the last command's yaw rate over its speed, held
+while we stand), from the axle. Not the lane estimate's heading, which on curve
+tiles is too far off (24 deg median, docs/lane.md) to bend it by. A corridor
+straight ahead of the camera stopped the follower for good on loop_obstacles,
+for a duckie in the oncoming lane just past a bend the leader drove round.
 
 The latch sets once obstacles were seen in ``min_frames`` fresh frames (a
 single frame is a false alarm) and releases once frames have kept coming for
@@ -54,6 +55,7 @@ class ObstacleWatch:
         self.p = p
         self.curvature = 0.0  # of the path we drive (1/m, + left), set by the planner each step
         self.camera_forward_m = 0.0  # the camera ahead of the axle, where the arc starts
+        self.trail: list[tuple[float, float]] = []  # the leader's trail ahead, in our axle frame (x ahead, y left)
         self.blocked = False
         self.nearest: Optional[schema.Sighting] = None  # the last obstacle seen (for logs)
         self._frames: dict[tuple[str, int], _Frame] = {}
@@ -66,11 +68,19 @@ class ObstacleWatch:
             limit = 1.0 / MIN_RADIUS_M
             self.curvature = max(-limit, min(limit, angular_radps / linear_mps))
 
+    def follow_path(self, trail_local: list[tuple[float, float]]) -> None:
+        """The leader's trail points ahead of us, in our axle frame, for the corridor."""
+        self.trail = trail_local
+
     def is_obstacle(self, s: schema.Sighting) -> bool:
         if s.label not in self.p.labels or s.is_leader or not 0.0 < s.x_m <= self.p.stop_m:
             return False
-        centre = path_offset(s.x_m + self.camera_forward_m, self.curvature)
-        return centre is not None and abs(s.y_m - centre) < self.p.half_width_m
+        x, y = s.x_m + self.camera_forward_m, s.y_m
+        if self.trail and max(px for px, _ in self.trail) >= x:
+            # The trail runs past it: the object is in our way if the leader drove through where it stands.
+            return min((px - x) ** 2 + (py - y) ** 2 for px, py in self.trail) < self.p.half_width_m ** 2
+        centre = path_offset(x, self.curvature)
+        return centre is not None and abs(y - centre) < self.p.half_width_m
 
     def observe(self, tracker: str, msg: schema.Sightings) -> None:
         if not self.p.enabled:
