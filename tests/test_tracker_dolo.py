@@ -82,14 +82,16 @@ def test_the_track_keeps_to_its_robot_when_another_comes_nearer_and_crisper():
         assert decision.index == 1 and decision.event == "", (k, decision)
 
 
-def test_a_vanished_track_is_lost_once_and_a_robot_elsewhere_is_a_switch():
+def test_a_vanished_track_is_lost_once_a_robot_elsewhere_is_refused_and_after_the_memory_a_switch():
     p = AssociationParams(lost_after_s=0.5, memory_s=2.0)
     assoc = LeaderAssociation(p)
     assoc.update([robot(0.5, 0.0)], 0.0)
     events = [assoc.update([], t).event for t in (0.1, 0.3, 0.6, 0.7)]
     assert events == ["", "", "lost", ""]
-    far_off = assoc.update([robot(1.3, 0.6)], 0.8)  # 1 m from where the old one was: beyond its reach
-    assert (far_off.index, far_off.event, far_off.track_id) == (0, "switched", 2)
+    parked = robot(0.9, 0.5)  # 0.64 m from where the leader was: beyond where it could have got to
+    assert assoc.update([parked], 0.8).index is None
+    later = assoc.update([parked], 2.5)  # the memory has run out: take it, and say it may be another robot
+    assert (later.index, later.event, later.track_id) == (0, "switched", 2)
 
 
 def test_the_leader_seen_again_where_it_was_heading_is_reacquired_not_switched():
@@ -199,3 +201,17 @@ def test_fuse_lands_nearer_the_tracker_that_states_the_smaller_sigma():
     leader = policy.update(1.0)
     assert leader is not None and set(leader.trackers) == {"aruco", "dolo"}
     assert 0.50 < leader.distance_m < 0.505  # inverse-variance: 100 to 1 for ArUco
+
+
+def test_a_leader_cut_by_the_images_side_is_tracked_but_not_measured():
+    path = SAMPLE / "udem1-0000/images/000003.jpg"  # the leader close, its box running off the right side
+    entry = next(e for p, e in sample_frames() if p == path)
+    bgr = cv2.imread(str(path))
+    args = build_parser().parse_args(["dolo"])
+    group = params.load_params(DEFAULTS)
+    cut = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
+    assert not cut.found and cut.track_event == "acquired"
+    assert any(s.is_leader and s.box.x1 >= 638 for s in cut.sightings), "still the leader in the sightings"
+    group["dolo"]["edge_margin_px"] = -1
+    measured = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
+    assert measured.found

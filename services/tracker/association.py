@@ -11,13 +11,16 @@ and crisper. So the tracker locks on to one and keeps to it:
 - **Box overlap** with the track's last box, and **appearance**: the Bhattacharyya
   coefficient of hue/saturation histograms of the box. Among the candidates inside
   the gate the one with the least weighted cost of the three is the leader.
-- **Acquisition.** With no track, the candidate nearest where a leader is expected
-  (``expect_x_m`` ahead, in our lane) wins, or nearest the last track's predicted
-  place when it was lost only a moment ago.
+- **Acquisition.** Within ``memory_s`` of losing the track, only a candidate where the
+  lost one could have got to (its predicted place, within ``reacquire_m`` growing at
+  ``reacquire_speed_mps``) is taken: a parked robot that comes into view in the bend
+  where the leader vanished is not the leader. With no recent track, the candidate
+  nearest where a leader is expected (``expect_x_m`` ahead, in our lane) wins.
 
-The events go into the Target: "acquired" on a first lock, "switched" when the new
-lock is a different robot than one tracked a moment ago (it was not where the old
-track was predicted), "lost" once when the track has gone unseen for ``lost_after_s``.
+The events go into the Target: "acquired" on a lock (the first, or the lost one found
+again), "switched" on a lock after the memory ran out while there had been a track
+(it may be another robot), "lost" once when the track has gone unseen for
+``lost_after_s``.
 
 Pure numpy: no image, no bus. The caller gives each candidate's ground point, box
 and histogram (the DOLO estimator computes them).
@@ -37,8 +40,9 @@ class AssociationParams:
     gate_m: float = 0.20  # a candidate this far from the prediction may still be the track ...
     gate_speed_mps: float = 0.8  # ... and the gate grows by this per second unseen
     lost_after_s: float = 0.7  # unseen this long (sim time): the track is dropped
-    memory_s: float = 2.0  # a new lock this soon after a track was dropped is "switched" unless it is where
-    #                        the old one was predicted
+    memory_s: float = 2.0  # this long after a track was dropped, only a robot where it could be is taken
+    reacquire_m: float = 0.25  # ... within this of its predicted place ...
+    reacquire_speed_mps: float = 0.4  # ... growing by this per second since it was last seen
     expect_x_m: float = 0.45  # acquisition: where a leader is expected, ahead of the camera ...
     expect_y_m: float = 0.0  # ... and to the left (0: in line)
     acquire_max_m: float = 1.5  # no lock on a candidate farther than this from the expected place
@@ -137,11 +141,8 @@ class LeaderAssociation:
             return Decision(None, 0, "")
         chosen = candidates[index]
         dropped = self._dropped
-        event = "acquired"
-        if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
-            reach = p.gate_m + p.gate_speed_mps * (stamp - dropped.seen_at)
-            if float(np.linalg.norm(chosen.ground_xy - dropped.predicted(stamp))) > reach:
-                event = "switched"
+        recent = dropped is not None and stamp - dropped.seen_at <= p.memory_s
+        event = "switched" if dropped is not None and not recent else "acquired"
         self._track = _Track(self._next_id, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
                              np.asarray(chosen.box, float).copy(), chosen.histogram, stamp)
         self._next_id += 1
@@ -168,10 +169,11 @@ class LeaderAssociation:
         dropped = self._dropped
         if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
             expected = dropped.predicted(stamp)
+            reach = p.reacquire_m + p.reacquire_speed_mps * (stamp - dropped.seen_at)
         else:
-            expected = np.array([p.expect_x_m, p.expect_y_m])
+            expected, reach = np.array([p.expect_x_m, p.expect_y_m]), p.acquire_max_m
         offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - expected)) for c in candidates]
-        if not offsets or min(offsets) > p.acquire_max_m:
+        if not offsets or min(offsets) > reach:
             return None
         return int(np.argmin(offsets))
 

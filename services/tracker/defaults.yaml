@@ -70,12 +70,18 @@ dolo:
   leader_class: duckiebot
   leader_min_score: 0.40    # a duckiebot below this score is never taken for the leader
   histogram_bins: [16, 8]   # hue x saturation, the appearance association compares
+  # A leader whose box comes this close to the image's left or right side is tracked but not
+  # measured (found=false): cut by the side, its box centre and distance are off towards the
+  # middle, which bent the follower's trail into cones on the loop maps. -1: measure it anyway.
+  edge_margin_px: 2
   # Which duckiebot is the leader (services/tracker/association.py).
   association:
     gate_m: 0.20
     gate_speed_mps: 0.8
     lost_after_s: 0.7
-    memory_s: 2.0
+    memory_s: 2.0           # after losing the leader, only a robot where it could have got to is taken ...
+    reacquire_m: 0.25       # ... within this of its predicted place, growing by ...
+    reacquire_speed_mps: 0.4  # ... this per second (a parked robot in the bend is not the leader)
     expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
     expect_y_m: 0.0
     acquire_max_m: 1.5

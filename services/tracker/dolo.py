@@ -71,7 +71,7 @@ def hue_saturation_histogram(bgr: np.ndarray, box: np.ndarray, bins: tuple[int, 
 class DoloEstimator:
     def __init__(self, detector, leader_class: str = "duckiebot", leader_min_score: float = 0.4,
                  histogram_bins: tuple[int, int] = (16, 8), association: AssociationParams = AssociationParams(),
-                 uncertainty: Uncertainty = Uncertainty(0.01, 0.03, 0.0, 0.02, 0.2)):
+                 uncertainty: Uncertainty = Uncertainty(0.01, 0.03, 0.0, 0.02, 0.2), edge_margin_px: float = -1.0):
         if leader_class not in detector.names:
             raise ValueError(f"dolo.leader_class {leader_class!r} is not a class of {detector.model_path} "
                              f"(its classes: {', '.join(detector.names)})")
@@ -80,6 +80,7 @@ class DoloEstimator:
         self.histogram_bins = (int(histogram_bins[0]), int(histogram_bins[1]))
         self.association = LeaderAssociation(association)
         self.uncertainty = uncertainty
+        self.edge_margin_px = float(edge_margin_px)  # negative: a leader cut by the image's side is measured too
 
     @classmethod
     def from_params(cls, group: dict) -> "DoloEstimator":
@@ -96,7 +97,8 @@ class DoloEstimator:
         bins = group.pop("histogram_bins")
         estimator = cls(detector, leader_class=group.pop("leader_class"),
                         leader_min_score=group.pop("leader_min_score"), histogram_bins=(bins[0], bins[1]),
-                        association=association, uncertainty=uncertainty)
+                        association=association, uncertainty=uncertainty,
+                        edge_margin_px=group.pop("edge_margin_px"))
         if group:
             raise ValueError(f"dolo.{', dolo.'.join(sorted(group))}: unknown key in the dolo group")
         return estimator
@@ -119,6 +121,11 @@ class DoloEstimator:
         if leader is None:
             return Estimate(found=False, track_id=decision.track_id, track_event=decision.event, sightings=sightings)
         d = detections[leader]
+        if d.box[0] <= self.edge_margin_px or d.box[2] >= rgb.shape[1] - self.edge_margin_px:
+            # Cut by the image's side (the leader in a bend): the box's centre, and the distance regressed
+            # from what is left, are off towards the image's middle. Tracked, but not measured: the planner
+            # finishes the bend on its own, as it does when ArUco loses the marker there.
+            return Estimate(found=False, track_id=decision.track_id, track_event=decision.event, sightings=sightings)
         distance, bearing = rear_point(d.distance_m, d.bearing_rad, d.yaw_rad, camera.height_m)
         sigma_d, sigma_b, sigma_y = self.uncertainty.sigmas(distance, d.score)
         return Estimate(
