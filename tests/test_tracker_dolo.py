@@ -215,3 +215,16 @@ def test_a_leader_cut_by_the_images_side_is_tracked_but_not_measured():
     group["dolo"]["edge_margin_px"] = -1
     measured = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
     assert measured.found
+
+
+def test_a_robot_at_another_range_is_not_the_leader_even_where_the_prediction_points():
+    assoc = LeaderAssociation()
+    for k in range(10):  # we turn: the leader, 0.55 m away, sweeps right across the image
+        assoc.update([robot(0.55 * math.cos(-0.05 * k), 0.55 * math.sin(-0.05 * k))], k / 30)
+    # It leaves the view; a parked robot 1.2 m away appears right where the sweep would have taken it.
+    parked = robot(1.2 * math.cos(-0.9), 1.2 * math.sin(-0.9))
+    decisions = [assoc.update([parked], 9 / 30 + k / 30) for k in range(1, 45)]
+    assert all(d.index is None for d in decisions)
+    # The leader back at its range is taken again.
+    back = assoc.update([parked, robot(0.5 * math.cos(-0.7), 0.5 * math.sin(-0.7))], 2.0)
+    assert back.index == 1

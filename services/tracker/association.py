@@ -8,13 +8,16 @@ and crisper. So the tracker locks on to one and keeps to it:
   moves with a constant velocity, smoothed from its own past; a candidate farther
   from the prediction than the gate is not it. The gate widens with the time since
   the track was last seen, at the speed a robot can move apart from the camera.
+- **Range.** The candidate's range must be near the track's last range: range hardly
+  changes between frames, while the bearing swings with our own turning (which this
+  camera-frame prediction cannot know); on loop_obstacles the tracker jumped to a parked
+  robot 1.2 m away as the leader, at 0.6 m, left the view in the S-bend.
 - **Box overlap** with the track's last box, and **appearance**: the Bhattacharyya
   coefficient of hue/saturation histograms of the box. Among the candidates inside
   the gate the one with the least weighted cost of the three is the leader.
-- **Acquisition.** Within ``memory_s`` of losing the track, only a candidate where the
-  lost one could have got to (its predicted place, within ``reacquire_m`` growing at
-  ``reacquire_speed_mps``) is taken: a parked robot that comes into view in the bend
-  where the leader vanished is not the leader. With no recent track, the candidate
+- **Acquisition.** Within ``memory_s`` of losing the track, only a candidate at the
+  lost one's range (the range gate) is taken, the nearest in range: a parked robot
+  that comes into view in the bend where the leader vanished is not the leader. With no recent track, the candidate
   nearest where a leader is expected (``expect_x_m`` ahead, in our lane) wins.
 
 The events go into the Target: "acquired" on a lock (the first, or the lost one found
@@ -40,15 +43,18 @@ class AssociationParams:
     gate_m: float = 0.20  # a candidate this far from the prediction may still be the track ...
     gate_speed_mps: float = 0.8  # ... and the gate grows by this per second unseen
     lost_after_s: float = 0.7  # unseen this long (sim time): the track is dropped
-    memory_s: float = 2.0  # this long after a track was dropped, only a robot where it could be is taken
-    reacquire_m: float = 0.25  # ... within this of its predicted place ...
-    reacquire_speed_mps: float = 0.4  # ... growing by this per second since it was last seen
+    memory_s: float = 2.0  # this long after a track was dropped, only a robot at its range is taken
     expect_x_m: float = 0.45  # acquisition: where a leader is expected, ahead of the camera ...
     expect_y_m: float = 0.0  # ... and to the left (0: in line)
     acquire_max_m: float = 1.5  # no lock on a candidate farther than this from the expected place
     weight_position: float = 1.0  # cost weights: distance to the prediction over the gate ...
     weight_overlap: float = 0.5  # ... 1 - IoU with the last box ...
     weight_appearance: float = 0.5  # ... 1 - Bhattacharyya coefficient of the histograms
+    # Range (camera to robot) barely changes from frame to frame whatever we do, while bearing swings
+    # with our own turning, which the camera-frame prediction cannot know: a candidate whose range is
+    # off the track's last range by more than this, growing with the time unseen, is not it.
+    range_gate_m: float = 0.12
+    range_rate_mps: float = 0.35
     velocity_smoothing: float = 0.5  # new velocity = this * measured + (1 - this) * old
     max_speed_mps: float = 1.5  # a measured velocity above this is a mismatch, not motion: not learned
 
@@ -156,7 +162,7 @@ class LeaderAssociation:
         best, best_cost = None, math.inf
         for i, c in enumerate(candidates):
             offset = float(np.linalg.norm(np.asarray(c.ground_xy) - predicted))
-            if offset > gate:
+            if offset > gate or not self._range_ok(track, c, stamp):
                 continue
             cost = (p.weight_position * offset / gate + p.weight_overlap * (1.0 - iou(track.box, c.box))
                     + p.weight_appearance * (1.0 - similarity(track.histogram, c.histogram)))
@@ -168,14 +174,24 @@ class LeaderAssociation:
         p = self.params
         dropped = self._dropped
         if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
-            expected = dropped.predicted(stamp)
-            reach = p.reacquire_m + p.reacquire_speed_mps * (stamp - dropped.seen_at)
+            # Where it went in the image depends on our own turning, which we do not know; how far away it
+            # is hardly does: the one at the lost track's range, if any is near enough.
+            last = float(np.linalg.norm(dropped.xy))
+            offsets = [abs(float(np.linalg.norm(c.ground_xy)) - last) if self._range_ok(dropped, c, stamp)
+                       else np.inf for c in candidates]
+            reach = np.inf
         else:
-            expected, reach = np.array([p.expect_x_m, p.expect_y_m]), p.acquire_max_m
-        offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - expected)) for c in candidates]
-        if not offsets or min(offsets) > reach:
+            expected = np.array([p.expect_x_m, p.expect_y_m])
+            offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - expected)) for c in candidates]
+            reach = p.acquire_max_m
+        if not offsets or not np.isfinite(min(offsets)) or min(offsets) > reach:
             return None
         return int(np.argmin(offsets))
+
+    def _range_ok(self, track: _Track, c: Candidate, stamp: float) -> bool:
+        p = self.params
+        allowed = p.range_gate_m + p.range_rate_mps * max(0.0, stamp - track.seen_at)
+        return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(track.xy))) <= allowed
 
     def _learn(self, track: _Track, c: Candidate, stamp: float) -> None:
         p = self.params

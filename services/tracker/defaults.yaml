@@ -79,15 +79,15 @@ dolo:
     gate_m: 0.20
     gate_speed_mps: 0.8
     lost_after_s: 0.7
-    memory_s: 2.0           # after losing the leader, only a robot where it could have got to is taken ...
-    reacquire_m: 0.25       # ... within this of its predicted place, growing by ...
-    reacquire_speed_mps: 0.4  # ... this per second (a parked robot in the bend is not the leader)
+    memory_s: 2.0           # after losing the leader, only a robot at its range is taken (the range gate below)
     expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
     expect_y_m: 0.0
     acquire_max_m: 1.5
     weight_position: 1.0
     weight_overlap: 0.5
     weight_appearance: 0.5
+    range_gate_m: 0.12      # the range may differ from the track's last by this ...
+    range_rate_mps: 0.35    # ... growing by this per second unseen (bearing swings as we turn; range does not)
     velocity_smoothing: 0.5
     max_speed_mps: 1.5
   # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
