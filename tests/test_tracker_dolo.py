@@ -209,6 +209,7 @@ def test_a_leader_cut_by_the_images_side_is_tracked_but_not_measured():
     bgr = cv2.imread(str(path))
     args = build_parser().parse_args(["dolo"])
     group = params.load_params(DEFAULTS)
+    group["dolo"]["edge_margin_px"] = 2
     cut = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
     assert not cut.found and cut.track_event == "acquired"
     assert any(s.is_leader and s.box.x1 >= 638 for s in cut.sightings), "still the leader in the sightings"

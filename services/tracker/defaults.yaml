@@ -72,8 +72,10 @@ dolo:
   histogram_bins: [16, 8]   # hue x saturation, the appearance association compares
   # A leader whose box comes this close to the image's left or right side is tracked but not
   # measured (found=false): cut by the side, its box centre and distance are off towards the
-  # middle, which bent the follower's trail into cones on the loop maps. -1: measure it anyway.
-  edge_margin_px: 2
+  # middle. -1 (the default): measure it anyway. At 2 px the follower lost the gap more often in
+  # bends (ETH_large_intersect seeds 0 and 1: 83 and 74 % in band against 90 and 87 % without it)
+  # and it did not keep it off the road in loop_obstacles' S-bend.
+  edge_margin_px: -1
   # Which duckiebot is the leader (services/tracker/association.py).
   association:
     gate_m: 0.20
