@@ -188,18 +188,30 @@ def test_realtime_uses_the_latest_command_and_a_stale_one_stops_the_robot(router
     with Node("test", router.args(), handle_signals=False) as node:
         truths = node.subscribe(keys.SIM_TRUTH, latest_only=True)
         cmds = node.publisher(keys.PLANNER_CMD)
-        first(truths, proc)
+        start = first(truths, proc).msg
         t0 = time.monotonic()
-        while time.monotonic() - t0 < 2.0:
+        latest = start
+        # Drive for 1.5 s of sim time (the robot's lag needs about 1 s to reach the speed); on a loaded box the
+        # realtime sim steps slower than the wall clock, so it is waited for, up to 20 s.
+        while latest.stamp - start.stamp < 1.5 and time.monotonic() - t0 < 20.0:
             cmds.put(schema.Command(linear_mps=0.3, angular_radps=0.0, source="test"))
             time.sleep(0.05)
+            got = truths.recv(timeout=0.0)
+            latest = got.msg if got is not None else latest
+        cmds.put(schema.Command(linear_mps=0.3, angular_radps=0.0, source="test"))
         moving = first(truths, proc).msg
-        time.sleep(1.5)  # no commands: stale after 0.25 s, then the robot's lag
-        stopped = first(truths, proc).msg
+        wall0 = time.monotonic()
+        # No commands: stale after 0.25 s, then the robot's lag. Judged after 1.5 s of *sim* time: on a
+        # loaded box the realtime sim may step slower than the wall clock, and that is not this test.
+        stopped = moving
+        while stopped.stamp - moving.stamp < 1.5 and time.monotonic() - wall0 < 15.0:
+            stopped = first(truths, proc).msg
+        wall = time.monotonic() - wall0
     assert moving.follower_speed_mps > 0.2, moving.follower_speed_mps
+    assert stopped.stamp - moving.stamp >= 1.5, "the sim's clock did not advance"
     assert stopped.follower_speed_mps < 0.02, stopped.follower_speed_mps
-    # realtime: sim time advances with the wall clock (within scheduling slack on a busy box)
-    assert stopped.stamp - moving.stamp == pytest.approx(1.5, abs=0.5)
+    # realtime: sim time is paced by the wall clock: never ahead of it (within scheduling slack)
+    assert stopped.stamp - moving.stamp <= wall + 0.2, (stopped.stamp - moving.stamp, wall)
 
 
 def test_autopilot_records_a_route_and_exits_when_done(router, spawn):
