@@ -92,7 +92,7 @@ def run_episode(router, planner_sets: list[str], run: str) -> Episode:
 
 @pytest.mark.timeout(600)  # two episodes: about 1 min on an idle 2-core box, 5 min under load
 def test_the_follower_stops_before_a_duckie_in_its_lane_and_hits_it_without_the_check(router):
-    checked = run_episode(router, [], "on")
+    checked = run_episode(router, ["obstacles.enabled=true"], "on")
     assert checked.obstacle_since is not None, f"never stopped for the duckie: {checked.reasons}"
     assert not checked.hit_the_duckie(), checked.collided_with
     assert checked.truth.follower_speed_mps < 0.01  # still standing before it at the end

@@ -23,7 +23,8 @@ class Rig:
     sightings of a duckie standing on the ground (``obstacle_at``)."""
 
     def __init__(self, *sets: str):
-        self.params = planner_params.load(sets=sets)
+        # The obstacle check is opt-in (defaults.yaml); the rig turns it on so that its table rows are covered.
+        self.params = planner_params.load(sets=("obstacles.enabled=true", *sets))
         self.p = Planner(self.params, "prefer=aruco", camera_forward_m=CAMERA_FORWARD)
         self.t = 0.0
         self.seq = 0

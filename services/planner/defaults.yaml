@@ -119,7 +119,10 @@ trail:
 obstacles:
   # Stop for an object in our lane ahead (services/planner/obstacle_watch.py), from the detectors'
   # sightings (tracker.objects: DOLO). The leader is never an obstacle here: the gap keeps it away.
-  enabled: true
+  # Opt-in: on loop_obstacles the DOLO follower stopped for good beside a duckie that the route keeps
+  # 0.13 m clear of (DOLO placed it 5 cm from the leader's trail): a duckie's position from the
+  # detector is not yet good enough to run this in every episode. --set obstacles.enabled=true.
+  enabled: false
   labels: [duckie]            # the detector classes that stop us (other duckiebots are traffic, not obstacles)
   stop_m: 0.40                # camera to the object's centre, ahead; the robot still rolls ~0.1 m after the stop
   half_width_m: 0.10          # this close to the arc we drive (our curvature) is our corridor: half our body
