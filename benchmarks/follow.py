@@ -152,14 +152,21 @@ def write_report(path: Path, generated: str) -> None:
     path.write_text(generated + notes)
 
 
+def _relative(path: str) -> str:
+    try:
+        return str(Path(path).resolve().relative_to(REPO))
+    except ValueError:
+        return path
+
+
 def rerun_flags(args) -> str:
-    flags = ""
+    flags = f" --turns {args.turns}" if args.turns != 6 else ""
     if args.trackers != "aruco":
         flags += f" --trackers {args.trackers}"
     if args.policy:
         flags += f" --policy {args.policy}"
-    if flags:
-        flags += f" --runs {args.runs} --out {args.out}"
+    if args.trackers != "aruco" or args.policy:
+        flags += f" --runs {_relative(args.runs)} --out {_relative(args.out)}"
     return flags
 
 
