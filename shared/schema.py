@@ -60,6 +60,14 @@ def _finite_fault(name: str, value) -> Optional[str]:
     return None
 
 
+def _check_finite(obj, names) -> None:
+    """Raise ValueError naming the first of ``names`` whose value (or an item of it) is not finite."""
+    for name in names:
+        fault = _finite_fault(name, getattr(obj, name))
+        if fault:
+            raise ValueError(fault)
+
+
 class Message(msgspec.Struct, kw_only=True, omit_defaults=False):
     """Base of every message. Floats must be finite unless a field opts out by
     naming itself in ``_may_be_nonfinite``."""
@@ -69,12 +77,7 @@ class Message(msgspec.Struct, kw_only=True, omit_defaults=False):
     _may_be_nonfinite = ()
 
     def __post_init__(self) -> None:
-        for name in self.__struct_fields__:
-            if name in self._may_be_nonfinite:
-                continue
-            fault = _finite_fault(name, getattr(self, name))
-            if fault:
-                raise ValueError(fault)
+        _check_finite(self, (n for n in self.__struct_fields__ if n not in self._may_be_nonfinite))
         self.check()
 
     def check(self) -> None:
@@ -104,10 +107,7 @@ class Pose2D(msgspec.Struct, kw_only=True):
     theta: float
 
     def __post_init__(self):
-        for name in ("x", "y", "theta"):
-            fault = _finite_fault(name, getattr(self, name))
-            if fault:
-                raise ValueError(fault)
+        _check_finite(self, ("x", "y", "theta"))
 
 
 class Box(msgspec.Struct, kw_only=True):
@@ -120,10 +120,7 @@ class Box(msgspec.Struct, kw_only=True):
     label: str = ""
 
     def __post_init__(self):
-        for name in ("x0", "y0", "x1", "y1"):
-            fault = _finite_fault(name, getattr(self, name))
-            if fault:
-                raise ValueError(fault)
+        _check_finite(self, ("x0", "y0", "x1", "y1"))
         if self.x1 < self.x0 or self.y1 < self.y0:
             raise ValueError(f"box corners out of order: {self}")
 
@@ -249,10 +246,7 @@ class Sighting(msgspec.Struct, kw_only=True):
     is_leader: bool = False
 
     def __post_init__(self):
-        for name in ("distance_m", "bearing_rad", "x_m", "y_m", "yaw_rad"):
-            fault = _finite_fault(name, getattr(self, name))
-            if fault:
-                raise ValueError(fault)
+        _check_finite(self, ("distance_m", "bearing_rad", "x_m", "y_m", "yaw_rad"))
 
 
 MAX_SIGHTINGS = 100  # a detector's own cap per image (COCO's maxDets)
