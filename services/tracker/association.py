@@ -37,6 +37,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from services.tracker.estimator import float_group
+
 
 @dataclass(frozen=True)
 class AssociationParams:
@@ -60,12 +62,7 @@ class AssociationParams:
 
     @classmethod
     def from_params(cls, group: Optional[dict]) -> "AssociationParams":
-        group = dict(group or {})
-        unknown = set(group) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"association.{', association.'.join(sorted(unknown))}: unknown key "
-                             f"(known: {', '.join(cls.__dataclass_fields__)})")
-        return cls(**{k: float(v) for k, v in group.items()})
+        return float_group(cls, group, "association")
 
 
 @dataclass

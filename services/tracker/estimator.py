@@ -90,6 +90,17 @@ class Estimate:
         return schema.Sightings(tracker=tracker, seq=seq, stamp=stamp, objects=list(self.sightings))
 
 
+def float_group(cls, group: Optional[dict], prefix: str):
+    """A frozen dataclass of float fields from a defaults.yaml group; an unknown key is an error naming it
+    (``prefix.key``) and the known ones."""
+    group = dict(group or {})
+    unknown = set(group) - set(cls.__dataclass_fields__)
+    if unknown:
+        raise ValueError(f"{prefix}.{f', {prefix}.'.join(sorted(unknown))}: unknown key "
+                         f"(known: {', '.join(cls.__dataclass_fields__)})")
+    return cls(**{k: float(v) for k, v in group.items()})
+
+
 @dataclass(frozen=True)
 class Uncertainty:
     """A mode's stated 1-sigma error model, its ``uncertainty`` group in defaults.yaml.
@@ -107,12 +118,7 @@ class Uncertainty:
 
     @classmethod
     def from_params(cls, group: Optional[dict]) -> "Uncertainty":
-        group = dict(group or {})
-        unknown = set(group) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"uncertainty.{', uncertainty.'.join(sorted(unknown))}: unknown key "
-                             f"(known: {', '.join(cls.__dataclass_fields__)})")
-        return cls(**{k: float(v) for k, v in group.items()})
+        return float_group(cls, group, "uncertainty")
 
     def sigmas(self, distance_m: float, confidence: float) -> tuple[float, float, float]:
         """(distance, bearing, yaw) sigmas for a measurement at this range and confidence."""
