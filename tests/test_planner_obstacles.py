@@ -164,17 +164,24 @@ def test_the_corridor_bends_with_our_own_curvature():
 
 
 def test_where_the_leaders_trail_runs_past_an_object_the_trail_is_the_corridor():
+    from services.planner.odometry import Pose
     from services.planner.params import load
+    from services.planner.trail import _Point
 
-    watch = ObstacleWatch(load().obstacles)
+    watch = ObstacleWatch(load(sets=["obstacles.enabled=true"]).obstacles)
+    here = Pose(1.0, 2.0, math.pi / 2)  # the trail is in the odometry frame: seen from here, x ahead is +y there
+
+    def trail(points):
+        return [_Point(0.0, here.x - y, here.y + x) for x, y in points]
+
     ahead = sighting(0.35, 0.05)
     # The leader veered left in front of it (15 cm left of it where it stands): not on our way.
     veer = [(0.05 + 0.01 * i, 0.008 * i) for i in range(60)]
-    watch.follow_path(veer)
+    watch.follow_path(trail(veer), here)
     assert max(x for x, _ in veer) > 0.35 and not watch.is_obstacle(ahead)
     # The leader drove straight through where it stands: it is.
-    watch.follow_path([(0.05 + 0.01 * i, 0.04) for i in range(60)])
+    watch.follow_path(trail([(0.05 + 0.01 * i, 0.04) for i in range(60)]), here)
     assert watch.is_obstacle(ahead)
     # A trail that ends before the object says nothing about it: the arc of our curvature decides.
-    watch.follow_path([(0.05 + 0.01 * i, 0.3) for i in range(10)])
+    watch.follow_path(trail([(0.05 + 0.01 * i, 0.3) for i in range(10)]), here)
     assert watch.is_obstacle(ahead)

@@ -175,7 +175,7 @@ class Planner:
             radius = {"LEFT": ip.tile_m / 2 + ip.lane_offset_m, "RIGHT": ip.tile_m / 2 - ip.lane_offset_m}
             self.trail.extend_through_bend(now, radius, math.radians(tp.bend_min_deg), tp.bend_run_out_m)
         self.trail.prune(now, pose)
-        self.obstacles.follow_path([pose.to_local(p.x, p.y) for p in self.trail.points])
+        self.obstacles.follow_path(self.trail.points, pose)
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""

@@ -56,6 +56,7 @@ class ObstacleWatch:
         self.curvature = 0.0  # of the path we drive (1/m, + left), set by the planner each step
         self.camera_forward_m = 0.0  # the camera ahead of the axle, where the arc starts
         self.trail: list[tuple[float, float]] = []  # the leader's trail ahead, in our axle frame (x ahead, y left)
+        self._trail_reach_m = 0.0  # how far ahead of the axle the trail goes
         self.blocked = False
         self.nearest: Optional[schema.Sighting] = None  # the last obstacle seen (for logs)
         self._frames: dict[tuple[str, int], _Frame] = {}
@@ -68,15 +69,19 @@ class ObstacleWatch:
             limit = 1.0 / MIN_RADIUS_M
             self.curvature = max(-limit, min(limit, angular_radps / linear_mps))
 
-    def follow_path(self, trail_local: list[tuple[float, float]]) -> None:
-        """The leader's trail points ahead of us, in our axle frame, for the corridor."""
-        self.trail = trail_local
+    def follow_path(self, points, pose) -> None:
+        """The leader's trail (points with .x, .y in the odometry frame) seen from our ``pose``, for the
+        corridor. Nothing is done while the check is off: this runs every frame."""
+        if not self.p.enabled:
+            return
+        self.trail = [pose.to_local(p.x, p.y) for p in points]
+        self._trail_reach_m = max((x for x, _ in self.trail), default=0.0)
 
     def is_obstacle(self, s: schema.Sighting) -> bool:
         if s.label not in self.p.labels or s.is_leader or not 0.0 < s.x_m <= self.p.stop_m:
             return False
         x, y = s.x_m + self.camera_forward_m, s.y_m
-        if self.trail and max(px for px, _ in self.trail) >= x:
+        if self.trail and self._trail_reach_m >= x:
             # The trail runs past it: the object is in our way if the leader drove through where it stands.
             return min((px - x) ** 2 + (py - y) ** 2 for px, py in self.trail) < self.p.half_width_m ** 2
         centre = path_offset(x, self.curvature)
