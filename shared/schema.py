@@ -222,8 +222,9 @@ class Target(Stamped, kw_only=True):
     # Which leader this is, for a tracker that chooses among several robots in view:
     # track_id counts the leaders it has locked on to (0: a tracker that does not
     # associate, e.g. ArUco follows one marker id). track_event says what happened
-    # this frame: "acquired" (first lock), "switched" (a different robot than the
-    # last one), "lost" (the tracked one is gone; found is false), "" otherwise.
+    # this frame: "acquired" (a lock: the first, or the lost leader found again),
+    # "switched" (a lock after the tracker's memory of the lost one ran out: it may
+    # be another robot), "lost" (the tracked one is gone; found is false), "" otherwise.
     track_id: NonNegInt = 0
     track_event: Literal["", "acquired", "switched", "lost"] = ""
 
