@@ -266,7 +266,8 @@ class SimService:
             import json
 
             Path(self.summary_path).parent.mkdir(parents=True, exist_ok=True)
-            Path(self.summary_path).write_text(json.dumps(dict(self.summary.as_dict(), counts=self.counts), indent=1))
+            Path(self.summary_path).write_text(json.dumps(dict(self.summary.as_dict(), counts=self.counts,
+                                                               map=self.world.map_layout()), indent=1))
         return 0
 
 

@@ -309,6 +309,20 @@ class World:
                 boxes.append(schema.Box(x0=box[0], y0=box[1], x1=box[2], y1=box[3], label="duckie"))
         return boxes
 
+    def map_layout(self) -> dict:
+        """The loaded map as data (tools/eval/episode.py MapLayout): tile size, every tile's kind, static objects
+        in planar metres, so an evaluation draws and indexes the map without the sim."""
+        sim = self.sim
+        tiles = []
+        for j in range(sim.grid_height):
+            for i in range(sim.grid_width):
+                t = sim._get_tile(i, j)
+                if t is not None:
+                    tiles.append({"i": i, "j": j, "kind": str(t["kind"]), "drivable": bool(t["drivable"])})
+        objects = [{"kind": str(obj.kind), "x": float(obj.pos[0]), "y": float(-obj.pos[2])}
+                   for obj in sim.objects if obj is not self.leader_bot]
+        return {"name": str(sim.map_name), "tile_size_m": float(sim.road_tile_size), "tiles": tiles, "objects": objects}
+
     def status(self) -> dict:
         return dict(map_name=self.sim.map_name, seed=self.episode.seed, route="".join(t[0] for t in self.path.turns),
                     leader_intersections=self.leader.intersections_done,

@@ -1,0 +1,10 @@
+"""`duckiefollow eval`: suites of episodes run with the real services, recorded, scored from ground truth.
+
+    suite.py     suite files (evals/*.yaml): defaults, episodes, a maps x seeds matrix
+    runner.py    one episode: a pipeline on the launcher API, the bus recorded while it runs
+    episode.py   a recording read back into per-frame tables (truth, lane, targets, commands, ...)
+    metrics.py   metrics of one episode and of a suite, from an episode alone (no sim, no bus)
+    report.py    runs/NAME/report.md with metrics.json and its pictures
+    compare.py   two runs side by side, worst changes first
+    cli.py       the command line
+"""
