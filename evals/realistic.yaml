@@ -1,0 +1,22 @@
+name: realistic
+description: >
+  A leader that behaves like a robot: it pauses 1 s at every stop line, stops for 2 s about every 12 s and
+  changes speed about every 6 s (+/- 40 %), on the six paper maps and four maps of the installed package the
+  planner was never tuned on (4way, TTIC_ripltown, regress_4way_drivable, Montreal_loop). Lockstep, ArUco.
+defaults:
+  route: random:6
+  trackers: [aruco]
+  clock: lockstep
+  max_frames: 6000       # stops make the route longer in time
+  free_frames: 2400
+  timeout_s: 1200
+  leader:
+    stop_line_pause_s: 1.0
+    stop_every_s: 12
+    stop_duration_s: 2.0
+    speed_change_every_s: 6
+    speed_jitter: 0.4
+matrix:
+  maps: [ETH_large_intersect, ETH_small_intersect, loop_dyn_duckiebots, loop_obstacles, regress_4way_adam, udem1,
+         4way, TTIC_ripltown, regress_4way_drivable, Montreal_loop]
+  seeds: [0, 1]
