@@ -95,11 +95,17 @@ def resolve(name_or_path: str) -> Path:
 
 
 def load(name_or_path: str) -> Suite:
+    """A suite from its file (by name or path)."""
     path = resolve(name_or_path)
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise SuiteError(f"{path}: not valid YAML: {err}") from None
+    return from_dict(data, path)
+
+
+def from_dict(data, path: Path) -> Suite:
+    """A suite from its content (``path`` names it in errors and reports); benchmarks build suites this way."""
     if not isinstance(data, dict):
         raise SuiteError(f"{path}: a suite is a mapping with name, defaults, matrix and/or episodes")
     _only(data, {"name", "description", "defaults", "matrix", "episodes"}, f"{path}")
