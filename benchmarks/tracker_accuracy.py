@@ -46,6 +46,7 @@ from shared import params as params_mod
 from shared.camera import Camera
 from shared.images import to_bgr
 from shared.recording import frames_with_truth
+from tools.eval.report import COLOURS, VISIBLE_BY, VISIBLE_LABEL, colour, error_vs_range, visible_by  # noqa: F401
 
 GOALS = {"distance_cm": 2.0, "yaw_deg": 5.0, "bearing_deg": 2.0, "detection_rate": 0.95, "fps": 300.0}
 RANGE_EDGES_M = (0.0, 0.25, 0.45, 0.70, 1.00, 1.50)  # shared.bins edges, plus a band beyond 1 m
@@ -53,19 +54,8 @@ RANGE_EDGES_M = (0.0, 0.25, 0.45, 0.70, 1.00, 1.50)  # shared.bins edges, plus a
 # first row is the one held to the goal. A mode not listed is timed as configured.
 TIMING = {"aruco": [("search window", {}), ("whole-frame search every frame", {"roi_margin": 0.0})]}
 TITLES = {"aruco": "ArUco tracker vs sim ground truth (DICT_4X4_50, 5 cm, 640×480)"}
-# Which truth flag says a mode could see the leader: ArUco needs the marker (in view and
-# facing the camera), DOLO detects the robot. A mode not listed: the robot in view.
-VISIBLE_BY = {"aruco": "marker_visible", "dolo": "leader_visible"}
-VISIBLE_LABEL = {"marker_visible": "marker visible", "leader_visible": "leader in view"}
-COLOURS = {"aruco": "tab:blue", "dolo": "tab:orange"}
-
-
-def visible_by(mode_name: str) -> str:
-    return VISIBLE_BY.get(mode_name, "leader_visible")
-
-
-def colour(mode_name: str, index: int = 0) -> str:
-    return COLOURS.get(mode_name, f"C{index + 2}")
+# Which truth flag says a mode could see the leader (ArUco the marker, DOLO the robot), each mode's
+# colour and the Figure 5 drawer are tools/eval/report.py's, shared with the eval's reports.
 
 
 @dataclass
@@ -350,66 +340,23 @@ def compare_markdown(rows: dict[str, list[Row]], speeds: dict[str, list[tuple[st
 
 def plot(rows: list[Row] | dict[str, list[Row]], path: Path, title: str, max_range: float = 1.0) -> None:
     """Error against range (Figure 5): a scatter per frame and the median per 10 cm, one colour per
-    mode when ``rows`` is a dict of several; the last panel is each mode's detection rate."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    mode when ``rows`` is a dict of several; the last panel is each mode's detection rate
+    (tools/eval/report.py's ``error_vs_range`` on the rows where the mode's rule says visible)."""
     by_mode = rows if isinstance(rows, dict) else {"": rows}
-    several = len(by_mode) > 1
-    labels = [("|distance error| (cm)", "distance_error_m", 100.0, GOALS["distance_cm"]),
-              ("|bearing error| (°)", "bearing_error_deg", 1.0, GOALS["bearing_deg"]),
-              ("|relative-yaw error| (°)", "yaw_error_deg", 1.0, GOALS["yaw_deg"])]
-    fig, axes = plt.subplots(len(labels) + 1, 1, figsize=(7, 10), sharex=True)
-    all_rng = [r.distance_m for rs in by_mode.values() for r in rs if r.visible]
-    edges = np.arange(0.1, max(1.5, max(all_rng) if all_rng else 1.5) + 0.1, 0.1)
-    centres = (edges[:-1] + edges[1:]) / 2
-    tops = [3 * goal for *_, goal in labels]
-    for k, (name, mode_rows) in enumerate(by_mode.items()):
-        found = [r for r in mode_rows if r.found and r.visible and r.distance_error_m is not None]
-        rng = np.array([r.distance_m for r in found])
-        dot, line = (colour(name, k), colour(name, k)) if several else ("tab:blue", "tab:red")
-        tag = f"{name}: " if several else ""
-        for i, (ax, (label, attr, scale, goal)) in enumerate(zip(axes, labels)):
-            err = np.array([abs(getattr(r, attr)) * scale for r in found])
-            ax.scatter(rng, err, s=4 if not several else 3, alpha=0.35 if not several else 0.25, color=dot,
-                       label=f"{tag}frame")
-            medians = [np.median(err[(rng >= a) & (rng < b)]) if np.any((rng >= a) & (rng < b)) else np.nan
-                       for a, b in zip(edges[:-1], edges[1:])]
-            ax.plot(centres, medians, color=line, marker="o", markersize=4, label=f"{tag}median per 10 cm",
-                    markeredgecolor="k" if several else line, markeredgewidth=0.5)
-            # Linear, cut at the 95th percentile: the few flipped yaws would squash the rest.
-            if len(err):
-                tops[i] = max(tops[i], float(np.percentile(err, 95)) * 1.2)
-    for i, (ax, (label, _, _, goal)) in enumerate(zip(axes, labels)):
-        ax.axhline(goal, color="gray", linestyle="--", label="goal (median, ≤ 1 m)")
-        ax.set_ylabel(label)
-        ax.set_ylim(0, tops[i])
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper left", fontsize=7, ncol=2 if several else 1)
-    width = 0.08 / len(by_mode)
-    for k, (name, mode_rows) in enumerate(by_mode.items()):
+
+    def arrays(mode_rows: list[Row]) -> dict[str, np.ndarray]:
         visible = [r for r in mode_rows if r.visible]
-        vr = np.array([r.distance_m for r in visible])
-        vf = np.array([r.found for r in visible])
-        rates = [vf[(vr >= a) & (vr < b)].mean() * 100 if np.any((vr >= a) & (vr < b)) else np.nan
-                 for a, b in zip(edges[:-1], edges[1:])]
-        offset = (k - (len(by_mode) - 1) / 2) * width
-        axes[-1].bar(centres + offset, rates, width=width, color=colour(name, k) if several else "tab:green",
-                     label=f"{name} ({VISIBLE_LABEL[visible_by(name)]})" if several else None)
-    if several:
-        axes[-1].legend(loc="lower left", fontsize=7)
-    axes[-1].axhline(95, color="gray", linestyle="--")
-    axes[-1].set_ylabel("detected (%)")
-    axes[-1].set_ylim(0, 105)
-    axes[-1].set_xlabel("true distance, camera to marker (m)")
-    axes[-1].axvline(max_range, color="k", linewidth=0.8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+
+        def err(attr: str) -> np.ndarray:
+            return np.array([np.nan if getattr(r, attr) is None else getattr(r, attr) for r in visible], float)
+
+        return {"range": np.array([r.distance_m for r in visible], float),
+                "found": np.array([r.found for r in visible], bool),
+                "distance_error_m": err("distance_error_m"), "bearing_error_deg": err("bearing_error_deg"),
+                "yaw_error_deg": err("yaw_error_deg")}
+
+    error_vs_range({name: arrays(mode_rows) for name, mode_rows in by_mode.items()}, path, title, max_range,
+                   goals=GOALS)
 
 
 def mode_list(text: str) -> list[str]:

@@ -18,7 +18,6 @@ time) crop Figure 4 only; Figure 5 and the printed table use the whole episode.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from pathlib import Path
 from typing import Optional
@@ -28,33 +27,13 @@ import numpy as np
 from benchmarks import tracker_accuracy as ta
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
-
-
-def spans(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
-    """(start, width) of each run of True in ``mask`` over the frame times ``t``; a frame covers
-    the time to the next one (the median step for the last)."""
-    if not len(t):
-        return []
-    step = float(np.median(np.diff(t))) if len(t) > 1 else 1 / 30
-    out, start = [], None
-    for i, on in enumerate(mask):
-        if on and start is None:
-            start = i
-        if start is not None and (not on or i == len(mask) - 1):
-            end = i if not on else i + 1
-            t_end = t[end] if end < len(t) else t[-1] + step
-            out.append((float(t[start]), float(t_end - t[start])))
-            start = None
-    return out
+from tools.eval.report import tracking_figure
 
 
 def figure4(rows: dict[str, list[ta.Row]], path: Path, title: str, start: Optional[float] = None,
             end: Optional[float] = None) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    """Figure 4 over the frames from ``start`` to ``end``: tools/eval/report.py's ``tracking_figure``
+    on the rows' truth and each mode's estimates."""
     names = list(rows)
     first = rows[names[0]]
     t = np.array([r.stamp for r in first])
@@ -64,58 +43,23 @@ def figure4(rows: dict[str, list[ta.Row]], path: Path, title: str, start: Option
     if end is not None:
         keep &= t <= end
     idx = np.flatnonzero(keep)
-    t = t[idx]
-    truth_seen = np.array([first[i].leader_visible for i in idx])
-    panels = [("distance (m)", "distance_m", "est_distance_m", 1.0),
-              ("bearing (°)", "bearing_rad", "est_bearing_rad", math.degrees(1.0)),
-              ("yaw, leader vs follower (°)", "yaw_rad", "est_yaw_rad", math.degrees(1.0))]
-    fig, axes = plt.subplots(4, 1, figsize=(11, 9), sharex=True,
-                             gridspec_kw={"height_ratios": [3, 3, 3, 0.6 + 0.35 * (len(names) + 2)]})
-    for ax, (label, true_attr, est_attr, scale) in zip(axes, panels):
-        truth = np.array([getattr(first[i], true_attr) * scale for i in idx])
-        ax.plot(t, np.where(truth_seen, truth, np.nan), color="k", linewidth=1.2, label="truth (leader in view)")
-        ax.plot(t, np.where(truth_seen, np.nan, truth), color="k", linewidth=0.8, linestyle=":",
-                label="truth (leader not in view)")
-        for k, name in enumerate(names):
-            c = ta.colour(name, k)
-            est = np.array([np.nan if getattr(rows[name][i], est_attr) is None
-                            else getattr(rows[name][i], est_attr) * scale for i in idx])
-            ax.plot(t, est, linestyle="none", marker=".", markersize=2.5, color=c, label=f"{name}")
-            lost = np.array([rows[name][i].visible and not rows[name][i].found for i in idx])
-            for s0, w in spans(t, lost):
-                ax.axvspan(s0, s0 + w, color=c, alpha=0.13, linewidth=0)
-        ax.set_ylabel(label)
-        ax.grid(alpha=0.3)
-    axes[0].legend(loc="upper right", fontsize=7, ncol=2 + len(names), markerscale=3)
-    # Per mode where it tracked (light) and lost (full colour) the leader; where the leader was not
-    # in view; the leader's intersections, with its turn.
-    strip = axes[-1]
-    lanes = [("leader in intersection", [(np.array([first[i].leader_in_intersection for i in idx]), "0.6")])]
-    for k, name in enumerate(names):
-        r = [rows[name][i] for i in idx]
-        c = ta.colour(name, k)
-        rule = ta.VISIBLE_LABEL[ta.visible_by(name)]
-        lanes.append((f"{name}: found / lost\n(lost: {rule})",
-                      [(np.array([x.found for x in r]), matplotlib.colors.to_rgba(c, 0.3)),
-                       (np.array([x.visible and not x.found for x in r]), c)]))
-    lanes.append(("leader not in view", [(~truth_seen, "0.8")]))
-    for y, (_, parts) in enumerate(lanes):
-        for mask, c in parts:
-            strip.broken_barh(spans(t, mask), (y - 0.4, 0.8), color=c, linewidth=0)
-    for i in idx:
-        if first[i].leader_turn:
-            strip.annotate(first[i].leader_turn[0], (first[i].stamp, 0), xytext=(3, 0), textcoords="offset points",
-                           fontsize=8, ha="left", va="center", color="w", fontweight="bold")
-    strip.set_yticks(range(len(lanes)), [label for label, _ in lanes], fontsize=7)
-    strip.set_ylim(-0.6, len(lanes) - 0.4)
-    strip.invert_yaxis()
-    strip.set_xlabel("sim time (s). Strips: light = found, dark = lost (visible by the mode's rule, not found; "
-                     "shaded above too), blank = not visible by its rule", fontsize=8)
-    fig.suptitle(title)
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+
+    def column(mode_rows: list[ta.Row], attr: str, dtype=float) -> np.ndarray:
+        values = [getattr(mode_rows[i], attr) for i in idx]
+        if dtype is float:
+            values = [np.nan if v is None else v for v in values]
+        return np.array(values, dtype=dtype)
+
+    truth = {"distance_m": column(first, "distance_m"), "bearing_rad": column(first, "bearing_rad"),
+             "yaw_rad": column(first, "yaw_rad"), "leader_visible": column(first, "leader_visible", bool),
+             "marker_visible": column(first, "marker_visible", bool),
+             "leader_in_intersection": column(first, "leader_in_intersection", bool)}
+    estimates = {name: {"found": column(rows[name], "found", bool),
+                        "distance_m": column(rows[name], "est_distance_m"),
+                        "bearing_rad": column(rows[name], "est_bearing_rad"),
+                        "yaw_rad": column(rows[name], "est_yaw_rad")} for name in names}
+    turns = [(first[i].stamp, first[i].leader_turn) for i in idx if first[i].leader_turn]
+    tracking_figure(t[idx], truth, estimates, path, title, turns=turns)
 
 
 def main(argv: Optional[list[str]] = None) -> int:
