@@ -60,7 +60,8 @@ class Episode:
     infos: list[schema.CameraInfo] = field(default_factory=list)
     events: list[schema.EpisodeEvent] = field(default_factory=list)
     images: dict[int, schema.Image] = field(default_factory=dict)  # the frames that were recorded (subsampled)
-    received: dict[tuple[str, int], float] = field(default_factory=dict)  # (topic name, seq) -> wall time received
+    # (message type, or "Target/<tracker>" and "Sightings/<tracker>", seq) -> wall time it was received
+    received: dict[tuple[str, int], float] = field(default_factory=dict)
     undecodable: dict[str, int] = field(default_factory=lambda: defaultdict(int))  # key -> count
     map: MapLayout = field(default_factory=MapLayout)
     summary: dict = field(default_factory=dict)  # the sim's, when the folder has one
@@ -126,7 +127,10 @@ def add_message(episode: Episode, msg: schema.Message, received: Optional[float]
     elif isinstance(msg, schema.Image):
         episode.images[msg.seq] = msg
     if received is not None and hasattr(msg, "seq"):
-        episode.received.setdefault((type(msg).__name__, msg.seq), received)
+        kind = type(msg).__name__
+        if isinstance(msg, (schema.Target, schema.Sightings)):
+            kind += f"/{msg.tracker}"
+        episode.received.setdefault((kind, msg.seq), received)
 
 
 def load(folder: str | Path) -> Episode:
