@@ -46,7 +46,7 @@ from shared import params as params_mod
 from shared.camera import Camera
 from shared.images import to_bgr
 from shared.recording import frames_with_truth
-from tools.eval.report import COLOURS, VISIBLE_BY, VISIBLE_LABEL, colour, error_vs_range, visible_by  # noqa: F401
+from tools.eval.plots import COLOURS, VISIBLE_BY, VISIBLE_LABEL, colour, error_vs_range, visible_by  # noqa: F401
 
 GOALS = {"distance_cm": 2.0, "yaw_deg": 5.0, "bearing_deg": 2.0, "detection_rate": 0.95, "fps": 300.0}
 RANGE_EDGES_M = (0.0, 0.25, 0.45, 0.70, 1.00, 1.50)  # shared.bins edges, plus a band beyond 1 m
@@ -55,7 +55,7 @@ RANGE_EDGES_M = (0.0, 0.25, 0.45, 0.70, 1.00, 1.50)  # shared.bins edges, plus a
 TIMING = {"aruco": [("search window", {}), ("whole-frame search every frame", {"roi_margin": 0.0})]}
 TITLES = {"aruco": "ArUco tracker vs sim ground truth (DICT_4X4_50, 5 cm, 640×480)"}
 # Which truth flag says a mode could see the leader (ArUco the marker, DOLO the robot), each mode's
-# colour and the Figure 5 drawer are tools/eval/report.py's, shared with the eval's reports.
+# colour and the Figure 5 drawer are tools/eval/plots.py's, shared with the eval's reports.
 
 
 @dataclass
@@ -341,7 +341,7 @@ def compare_markdown(rows: dict[str, list[Row]], speeds: dict[str, list[tuple[st
 def plot(rows: list[Row] | dict[str, list[Row]], path: Path, title: str, max_range: float = 1.0) -> None:
     """Error against range (Figure 5): a scatter per frame and the median per 10 cm, one colour per
     mode when ``rows`` is a dict of several; the last panel is each mode's detection rate
-    (tools/eval/report.py's ``error_vs_range`` on the rows where the mode's rule says visible)."""
+    (tools/eval/plots.py's ``error_vs_range`` on the rows where the mode's rule says visible)."""
     by_mode = rows if isinstance(rows, dict) else {"": rows}
 
     def arrays(mode_rows: list[Row]) -> dict[str, np.ndarray]:

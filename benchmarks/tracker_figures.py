@@ -27,12 +27,12 @@ import numpy as np
 from benchmarks import tracker_accuracy as ta
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
-from tools.eval.report import tracking_figure
+from tools.eval.plots import tracking_figure
 
 
 def figure4(rows: dict[str, list[ta.Row]], path: Path, title: str, start: Optional[float] = None,
             end: Optional[float] = None) -> None:
-    """Figure 4 over the frames from ``start`` to ``end``: tools/eval/report.py's ``tracking_figure``
+    """Figure 4 over the frames from ``start`` to ``end``: tools/eval/plots.py's ``tracking_figure``
     on the rows' truth and each mode's estimates."""
     names = list(rows)
     first = rows[names[0]]

@@ -1,6 +1,6 @@
-"""The eval's pictures and report (tools/eval/report.py) and the comparison of two runs (tools/eval/compare.py),
-on a synthetic episode built in memory: 60 frames with a collision, a lost span, two trackers, a wrong
-turn, recorded 64x48 frames and a map of a few tiles."""
+"""The eval's pictures, clip and report (tools/eval/plots.py, clip.py, report.py) and the comparison of
+two runs (tools/eval/compare.py), on a synthetic episode built in memory: 60 frames with a collision, a
+lost span, two trackers, a wrong turn, recorded 64x48 frames and a map of a few tiles."""
 
 from __future__ import annotations
 
@@ -15,9 +15,10 @@ import pytest
 from PIL import Image as PILImage
 
 from shared import schema
+from tools.eval import clip, report
 from tools.eval import compare as compare_mod
-from tools.eval import report
 from tools.eval.episode import Episode, MapLayout, add_message
+from tools.eval.metrics import series
 
 N, DT, T0_WALL = 60, 0.1, 1_000.0
 LOST = range(20, 30)  # neither tracker finds the leader
@@ -133,31 +134,31 @@ def test_every_picture_is_drawn_and_valid(tmp_path):
         im = _open(tmp_path / name, "PNG")
         assert im.width > 600 and im.height > 300, (name, im.size)  # a real figure, not the "no data" placeholder
     gif = _open(tmp_path / "worst.gif", "GIF")
-    assert 2 <= gif.n_frames <= report.CLIP_MAX_FRAMES
+    assert 2 <= gif.n_frames <= clip.CLIP_MAX_FRAMES
     # The worst moment is the collision (it beats the wrong turn and the lost span); the first frame says so.
     assert figs.moment.kind == "collision" and figs.moment.t == pytest.approx(COLLISION[0] * DT)
     assert "collision" in gif.info.get("comment", b"").decode() and "barrier" in gif.info["comment"].decode()
     # Frames around the collision only: recorded frames between t0 and t1 of the moment.
-    seqs = report.clip_seqs(ep, figs.moment)
+    seqs = clip.clip_seqs(ep, figs.moment)
     assert seqs and all(s % IMAGE_EVERY == 0 for s in seqs)
     assert all(figs.moment.t0 <= ep.images[s].stamp <= figs.moment.t1 for s in seqs)
     assert gif.n_frames == len(seqs)
     # Half the rendered size (64 px image -> 32), centred on a canvas wide enough for the caption.
-    assert gif.width == report.CLIP_MIN_WIDTH
+    assert gif.width == clip.CLIP_MIN_WIDTH
 
 
 def test_the_worst_moment_falls_back_in_order():
     ep = make_episode(collision=False)
-    s = report._series(ep)
-    wrong = report.worst_moment(ep, hand_metrics(collision=False), s)
+    s = series(ep)
+    wrong = clip.worst_moment(ep, hand_metrics(collision=False), s)
     assert wrong.kind == "wrong_turn" and wrong.t == pytest.approx(FOLLOWER_LEAVES * DT)
     assert "wrong turn" in wrong.reason and "RIGHT" in wrong.reason
-    lost = report.worst_moment(ep, hand_metrics(collision=False, wrong_turn=False), s)
+    lost = clip.worst_moment(ep, hand_metrics(collision=False, wrong_turn=False), s)
     assert lost.kind == "lost" and lost.t == pytest.approx(LOST[0] * DT) and "1.0 s" in lost.reason
-    smallest = report.worst_moment(ep, hand_metrics(collision=False, wrong_turn=False, lost=False), s)
+    smallest = clip.worst_moment(ep, hand_metrics(collision=False, wrong_turn=False, lost=False), s)
     gaps = np.array([t.leader_distance_m for t in ep.truths])
     assert smallest.kind == "min_gap" and smallest.t == pytest.approx(int(np.argmin(gaps)) * DT)
-    assert report.worst_moment(Episode(), hand_metrics(), report._series(Episode())) is None
+    assert clip.worst_moment(Episode(), hand_metrics(), series(Episode())) is None
 
 
 @pytest.mark.parametrize("kwargs", [dict(images=False, trackers=(), tiles=False), dict(trackers=(), tiles=False)])

@@ -1,7 +1,7 @@
 import numpy as np
 
 from shared import schema
-from tools.view import FrameJoin, contact_sheet, render
+from tools.frames_draw import FrameJoin, contact_sheet, render
 
 
 def _frame_messages(seq):
