@@ -19,4 +19,4 @@ defaults:
 matrix:
   maps: [ETH_large_intersect, ETH_small_intersect, loop_dyn_duckiebots, loop_obstacles, regress_4way_adam, udem1,
          4way, TTIC_ripltown, regress_4way_drivable, Montreal_loop]
-  seeds: [0, 1]
+  seeds: [0]             # one seed a map: ten episodes of about 5 min each on 2 cores
