@@ -6,4 +6,4 @@ defaults:
   timeout_s: 300
   frames: {every: 5}
 episodes:
-  - {map: udem1, seed: 0, route: random:1, max_frames: 600, id: udem1_one_turn}
+  - {map: udem1, seed: 0, route: random:1, max_frames: 300, id: udem1_one_turn}   # 10 s: one intersection

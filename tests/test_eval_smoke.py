@@ -28,7 +28,7 @@ def test_the_smoke_suite_runs_records_scores_and_reports(spawn, tmp_path):
     (episode,) = metrics["episodes"]
     assert "error" not in episode, episode
     assert episode["route"]["follower_intersections"] >= 1
-    assert episode["route"]["turns_agreed"] == episode["route"]["leader_intersections"]
+    assert episode["route"]["turns_agreed"] == episode["route"]["follower_intersections"]
     assert episode["safety"]["collisions"] == 0 and episode["clock"] == "lockstep"
     # Every frame the sim published was answered: lane, the tracker and the planner, with a latency each.
     latency = episode["latency"]

@@ -99,3 +99,43 @@ def test_a_lane_that_just_ends_is_not_dead():
     graph = _graph()
     graph.block([], clearance_m=0.11)
     assert graph.drivable(_seg(graph, (3, 0)))  # no way on, but nothing in the way either
+
+
+def _dead_end_graph() -> LaneGraph:
+    """A -> B -> intersection X: STRAIGHT to C and on into a lane that ends; LEFT to L -> intersection Y, whose
+    two ways both come back round to A (a loop), so only LEFT leads on to more turns."""
+    tiles = [
+        {"coords": (0, 0), "kind": "straight", "curves": [_curve((0, 0), (1, 0))]},
+        {"coords": (1, 0), "kind": "straight", "curves": [_curve((1, 0), (2, 0))]},
+        {"coords": (2, 0), "kind": "4way", "curves": [_curve((2, 0), (3, 0)),
+                                                      _curve((2, 0), (2.5, 0.5), bend=(2.5, 0))]},
+        {"coords": (3, 0), "kind": "straight", "curves": [_curve((3, 0), (4, 0))]},  # the dead end
+        {"coords": (2, 1), "kind": "straight", "curves": [_curve((2.5, 0.5), (2.5, 1.5))]},
+        {"coords": (2, 2), "kind": "4way", "curves": [_curve((2.5, 1.5), (0, 2.0), bend=(2.5, 2.0)),
+                                                      _curve((2.5, 1.5), (0, 1.5), bend=(2.5, 1.5))]},
+        {"coords": (-1, 2), "kind": "straight", "curves": [_curve((0, 2.0), (0, 0.0), bend=(-0.5, 1.0))]},
+        {"coords": (-1, 1), "kind": "straight", "curves": [_curve((0, 1.5), (0, 0.0), bend=(-0.3, 0.7))]},
+    ]
+    return LaneGraph(tiles, tile_size=1.0)
+
+
+def test_choices_ahead_counts_the_turns_a_drive_can_still_take_and_loops_reach_the_cap():
+    graph = _dead_end_graph()
+    assert graph.choices_ahead(_seg(graph, (3, 0)), 10) == 0  # the lane that ends
+    assert graph.choices_ahead(_seg(graph, (0, 0)), 10) == 10  # round the loop through X and Y for ever
+    assert graph.choices_ahead(_seg(graph, (0, 0)), 3) == 3
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_routes_never_turn_into_a_dead_end_with_turns_left(seed):
+    graph = _dead_end_graph()
+    path = plan(graph, _seg(graph, (0, 0)), "random:5", np.random.default_rng(seed))
+    # The old walk chose STRAIGHT at X half the time and ran out of road; the tail may add a free turn, and the
+    # last turn may go into the dead end (no turn is left to take there).
+    assert len(path.turns) >= 5
+
+
+def test_a_start_from_which_no_route_has_the_turns_says_so_in_one_line():
+    graph = _graph()  # one intersection, then lanes that end
+    with pytest.raises(RouteError, match=r"no route of 3 turns from tile \(0, 0\).*at most 1 intersections"):
+        plan(graph, _seg(graph, (0, 0)), "random:3", np.random.default_rng(0))

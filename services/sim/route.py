@@ -168,6 +168,7 @@ class LaneGraph:
                                    if self.segments[k].tile != seg.tile]
         self.blocked: dict[int, Obstacle] = {}  # id(segment) -> the object in its way
         self._dead: set[int] = set()  # blocked, or every way on from it ends at a blocked one
+        self._choices: dict[int, dict[int, int]] = {}  # cap -> id(segment) -> choices_ahead, cached
 
     def successors(self, seg: Segment) -> list[Segment]:
         return self._next[id(seg)]
@@ -195,6 +196,25 @@ class LaneGraph:
                     dead.add(id(seg))
                     changed = True
         self._dead = dead
+        self._choices = {}
+
+    def choices_ahead(self, seg: Segment, cap: int) -> int:
+        """How many intersections with a choice a drive on from the end of ``seg`` can still pass (on clear
+        lanes), counted up to ``cap``: what a random route needs so that it never turns into a dead end
+        with turns still to take. On a map whose roads close into loops it is ``cap`` everywhere."""
+        if cap not in self._choices:
+            reach = {id(s): 0 for s in self.segments}
+            changed = True
+            while changed:  # grows monotonically towards its cap, so it ends; loops reach the cap
+                changed = False
+                for s in self.segments:
+                    ways_on = self.successors(s)
+                    choice = 1 if len(ways_on) > 1 else 0
+                    best = max((min(cap, reach[id(n)] + choice) for n in ways_on if self.drivable(n)), default=0)
+                    if best > reach[id(s)]:
+                        reach[id(s)], changed = best, True
+            self._choices[cap] = reach
+        return self._choices[cap][id(seg)]
 
     def drivable(self, seg: Segment) -> bool:
         """Not blocked, and some way on from it stays clear."""
@@ -317,6 +337,16 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
     intersection's exit edge, and the follower never leaves it."""
     wanted, n_random = parse_route(spec)
     total_turns = n_random if wanted is None else len(wanted)
+    if total_turns and not graph.intersections():
+        raise RouteError(f"route {spec!r} needs {total_turns} turns, but this map has no intersection on its roads "
+                         "(route '' drives without turns)")
+    # When the road layout alone (no object blocks a lane) cannot give the turns from here, say so at once;
+    # a lane blocked by an object is left to the walk, whose error names the object.
+    if (wanted is None and not graph.blocked
+            and graph.choices_ahead(start, n_random) < n_random):
+        raise RouteError(f"no route of {n_random} turns from tile {start.tile}: every drive from there reaches "
+                         f"a dead end after at most {graph.choices_ahead(start, n_random)} "
+                         "intersections")
     segments, turns = [start], []
     tail = None  # segments left once every turn is taken
     tail_m = 0.0  # length driven since the tail began
@@ -351,7 +381,12 @@ def plan(graph: LaneGraph, start: Segment, spec: str, rng: np.random.Generator,
             open_ = {seg.turn: seg for seg in clear}
             if len(turns) < total_turns:
                 if wanted is None:
-                    turn = sorted(open_)[int(rng.integers(len(open_)))]
+                    # Only ways that still pass the turns left after this one: a random route never
+                    # drives into a dead end with turns to take (on looped roads every way does).
+                    left = total_turns - len(turns) - 1
+                    ways = sorted(t for t, seg in open_.items() if graph.choices_ahead(seg, left) >= left)
+                    ways = ways or sorted(open_)  # none does: the walk goes on and says where the road ends
+                    turn = ways[int(rng.integers(len(ways)))]
                 else:
                     turn = wanted[len(turns)]
                     if turn not in legal:

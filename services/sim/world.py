@@ -20,7 +20,7 @@ from services.sim.camera import CameraModel
 from services.sim.kinematics import WheelModel
 from services.sim.leader import LeaderConfig, ScriptedLeader
 from services.sim.marker import MarkerSpec
-from services.sim.route import LaneGraph, Obstacle, Path, RouteError, is_intersection, plan
+from services.sim.route import LaneGraph, Obstacle, Path, RouteError, is_intersection, parse_route, plan
 from services.sim.simulator import SimSetupError
 from shared import schema
 from shared.geometry import wrap_angle
@@ -90,7 +90,7 @@ class World:
                         episode.obstacle_clearance_m)
         streams = np.random.SeedSequence(episode.seed).spawn(4)
         start_rng, route_rng, leader_rng, auto_rng = (np.random.default_rng(s) for s in streams)
-        start_seg, start_s = self._start(graph, episode.start, start_rng)
+        start_seg, start_s = self._start(graph, episode.start, start_rng, episode.route)
         path = plan(graph, start_seg, episode.route, route_rng, min_length_m=episode.free_length_m)
         path = Path(path.segments, path.turns, start=start_s)
         cam_fwd = simmod.CAMERA_FORWARD_M
@@ -115,10 +115,16 @@ class World:
         if sim.ego_off_road():
             raise SimSetupError(f"start pose {self.follower_pose()} is off the road")
 
-    def _start(self, graph: LaneGraph, start: str, rng: np.random.Generator):
+    def _start(self, graph: LaneGraph, start: str, rng: np.random.Generator, route: str = ""):
         candidates = [seg for seg in graph.segments if seg.kind == "straight" and graph.drivable(seg)]
         if not candidates:
             candidates = [seg for seg in graph.segments if not seg.in_intersection and graph.drivable(seg)]
+        _, n_random = parse_route(route)
+        if n_random:
+            # A random route starts where some drive passes its N turns (a map with dead ends has lanes that
+            # cannot); if no lane can, the route's planner says so in one line.
+            viable = [seg for seg in candidates if graph.choices_ahead(seg, n_random) >= n_random]
+            candidates = viable or candidates
         if not candidates:
             raise SimSetupError("this map has no lane outside intersections to start in that static objects "
                                 f"leave clear ({len(graph.blocked)} lanes blocked; obstacle_clearance_m 0 "
