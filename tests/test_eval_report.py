@@ -5,6 +5,7 @@ lost span, two trackers, a wrong turn, recorded 64x48 frames and a map of a few 
 from __future__ import annotations
 
 import copy
+import json
 import math
 import re
 from pathlib import Path
@@ -290,3 +291,32 @@ def test_compare_lists_episodes_that_failed_in_one_run():
     text = compare_mod.compare(a, b)
     assert "**e** failed to run in B only: timeout" in text
     assert compare_mod.compare(b, a).count("failed to run in A only") == 1
+
+
+def test_publish_keeps_the_worst_episodes_pictures_and_every_link_resolves(tmp_path):
+    from tools.eval.report import publish
+
+    run = tmp_path / "run"
+
+    def episode(eid, collisions, in_band):
+        (run / "episodes" / eid).mkdir(parents=True)
+        for name in ("trajectory.png", "gap.png"):
+            (run / "episodes" / eid / name).write_bytes(b"png")
+        return {"id": eid, "map": "udem1", "seed": 0, "route_name": "random:2",
+                "route": {"leader_turns": ["LEFT"], "follower_turns": ["LEFT"], "turns_agreed": 1,
+                          "leader_intersections": 1, "follower_intersections": 1, "same_tiles": True,
+                          "wrong_turns": []},
+                "safety": {"collisions": collisions, "off_road": 0}, "following": {"in_band": in_band}}
+
+    metrics = {"suite": "t", "summary": {}, "episodes": [episode("good", 0, 0.95), episode("bad", 1, 0.9),
+                                                          episode("meh", 0, 0.5)]}
+    (run / "metrics.json").write_text(json.dumps(metrics))
+    dest = tmp_path / "docs" / "t"
+    report = publish(run, dest, pictures=2, rerun="duckiefollow eval t").read_text()
+    # the collision first, then the least time in band
+    assert sorted(p.name for p in (dest / "episodes").iterdir()) == ["bad", "meh"]
+    assert json.loads((dest / "metrics.json").read_text()) == metrics
+    assert "Rerun: `duckiefollow eval t`" in report and "(bad, meh)" in report
+    links = re.findall(r"\]\((episodes/[^)#]+)\)", report)
+    assert links and all((dest / link).exists() for link in links)
+    assert "episodes/good/" not in report

@@ -79,8 +79,8 @@ def write_run_report(run_dir: Path, suite_name: str, suite_file: str, ids: list[
     summary = metrics_mod.suite_metrics(episodes)
     metrics = {"suite": suite_name, "suite_file": suite_file, "summary": summary, "episodes": episodes}
     (run_dir / METRICS).write_text(json.dumps(metrics, indent=1))
-    return report_mod.write_report(run_dir, suite_name, metrics,
-                                   lambda episode_id: episode_files.load(episode_folder(run_dir, episode_id)))
+    # Each episode's pictures were drawn when it was scored (score_episode): the report only links them.
+    return report_mod.write_report(run_dir, suite_name, metrics, figures=False)
 
 
 def _relative(path: Path) -> str:
@@ -184,6 +184,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rescore", metavar="RUN", help="recompute metrics, pictures and report of a run folder")
     p.add_argument("--compare", nargs=2, metavar=("RUN_A", "RUN_B"), help="compare two runs' metrics")
     p.add_argument("--compare-out", metavar="FILE", help="write the comparison here (default: print it)")
+    p.add_argument("--publish", nargs=2, metavar=("RUN", "DEST"),
+                   help="copy a run's report and metrics to DEST (e.g. docs/eval/NAME) with the pictures of its "
+                        "worst episodes only")
+    p.add_argument("--pictures", type=int, default=3, help="with --publish: how many episodes' pictures (worst first)")
     p.add_argument("--list", action="store_true", help="list the suites in evals/")
     return p
 
@@ -199,6 +203,16 @@ def main(argv: Optional[list[str]] = None) -> int:
             return 0
         if args.rescore:
             return rescore(Path(args.rescore))
+        if args.publish:
+            run_dir = Path(args.publish[0])
+            if not (run_dir / METRICS).exists():
+                print(f"duckiefollow eval: no {METRICS} in {run_dir}", file=sys.stderr)
+                return 2
+            run = json.loads((run_dir / RUN_FILE).read_text()) if (run_dir / RUN_FILE).exists() else {}
+            rerun = f".venv/bin/duckiefollow eval {run.get('suite', run_dir.name)} -o {_relative(run_dir)}"
+            path = report_mod.publish(run_dir, Path(args.publish[1]), args.pictures, rerun)
+            print(f"wrote {_relative(path)}")
+            return 0
         if args.compare:
             return compare_runs(Path(args.compare[0]), Path(args.compare[1]),
                                 Path(args.compare_out) if args.compare_out else None)

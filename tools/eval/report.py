@@ -12,7 +12,9 @@ No bus, no sim.
 
 from __future__ import annotations
 
+import json
 import math
+import shutil
 from pathlib import Path
 from typing import Callable, Mapping, Optional, Union
 from urllib.parse import quote
@@ -230,16 +232,19 @@ def episode_section(m: Mapping, figures: Optional[Figures], note: str = "") -> l
 
 
 def write_report(run_dir: Path, suite_name: str, metrics: Mapping, episodes: EpisodeSource = None,
-                 figures: bool = True) -> Path:
+                 figures: bool = True, note: str = "") -> Path:
     """runs/NAME/report.md: the suite against its goals, a row per episode, the errors and a
     section per episode with its pictures (drawn here, into episodes/<id>/, one episode loaded at a
     time). ``episodes``: id -> Episode, or a loader (id -> Episode or None); by default each
-    episode's folder under ``run_dir``. ``figures`` False links only pictures already there."""
+    episode's folder under ``run_dir``. ``figures`` False links only pictures already there. ``note``: a
+    paragraph under the title."""
     run_dir = Path(run_dir)
     eps = list(metrics.get("episodes") or [])
     ok = [m for m in eps if not m.get("error")]
     failed = [m for m in eps if m.get("error")]
     lines = [f"# {suite_name}", ""]
+    if note:
+        lines += [note, ""]
     if metrics.get("suite_file"):
         lines += [f"Suite file: `{metrics['suite_file']}`. {len(eps)} episodes, {len(failed)} failed to run.", ""]
     lines += ["## Summary", "", *summary_table(metrics.get("summary") or {}), ""]
@@ -279,3 +284,35 @@ def write_report(run_dir: Path, suite_name: str, metrics: Mapping, episodes: Epi
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(lines).rstrip() + "\n")
     return path
+
+
+def badness(m: Mapping) -> tuple:
+    """Sort key, worst episode first: failed to run, collisions, wrong turns, off the leader's tiles, least in band."""
+    if m.get("error"):
+        return (0,)
+    route = route_of(m)
+    return (1, -int(get_in(m, "safety", "collisions", default=0) or 0), -len(route.get("wrong_turns") or []),
+            bool(route.get("same_tiles")), get_in(m, "following", "in_band", default=0.0) or 0.0)
+
+
+def publish(run_dir: Path, dest: Path, pictures: int = 3, rerun: str = "") -> Path:
+    """A run's report for the repository: metrics.json and report.md with the pictures of the ``pictures``
+    worst episodes only (every episode's pictures are megabytes; the run folder keeps them all).
+    ``rerun``: the command that makes the run, said under the title."""
+    run_dir, dest = Path(run_dir), Path(dest)
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    if dest.exists():
+        shutil.rmtree(dest / "episodes", ignore_errors=True)
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "metrics.json").write_text(json.dumps(metrics, indent=1))
+    shown = [m for m in sorted(metrics.get("episodes") or [], key=badness) if not m.get("error")][:pictures]
+    for m in shown:
+        source, target = run_dir / "episodes" / m["id"], dest / "episodes" / m["id"]
+        target.mkdir(parents=True, exist_ok=True)
+        for name in [p for p, _ in PICTURES] + ["worst.gif"]:
+            if (source / name).exists():
+                shutil.copy2(source / name, target / name)
+    ids = ", ".join(m["id"] for m in shown) or "none"
+    note = (f"Pictures here for the {len(shown)} worst episodes ({ids}); the run folder has every episode's, "
+            "with the recordings they are drawn from." + (f" Rerun: `{rerun}`." if rerun else ""))
+    return write_report(dest, metrics.get("suite", run_dir.name), metrics, figures=False, note=note)
