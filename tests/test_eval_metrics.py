@@ -358,4 +358,10 @@ def test_suite_metrics_pool_episodes_and_count_errors():
     assert s["latency"]["frame->lane"] == {"p50_ms": 15.0, "p95_ms": 40.0}
     assert s["survival_s_total"] == 11 * DT + 9 * DT  # a's whole length, b's first collision
     assert s["wall_s_total"] == 35.0
+    a["lane"]["over_line_s"], b["lane"]["over_line_s"] = 0.5, 1.5
+    a["latency"]["dropped"], b["latency"]["dropped"] = {"lane": 2, "command": 0}, {"lane": 1, "command": 4}
+    s = suite_metrics([a, b, failed])
+    assert s["over_line_s_total"] == 2.0 and s["sim_time_s_total"] == round(a["sim_time_s"] + b["sim_time_s"], 4)
+    assert s["dropped_total"] == {"command": 4, "lane": 3}
+    assert s["frames_total"] == a["latency"]["frames"] + b["latency"]["frames"] > 0
     json.dumps(s, allow_nan=False)

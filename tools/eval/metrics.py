@@ -513,6 +513,15 @@ def _pooled_latency(episodes: list[dict]) -> dict:
             for stage, pooled in sorted(stages.items())}
 
 
+def _dropped(episodes: list[dict]) -> dict[str, int]:
+    """Frames no answer came for, per stage, over the episodes."""
+    total: dict[str, int] = {}
+    for ep in episodes:
+        for stage, count in ((ep.get("latency") or {}).get("dropped") or {}).items():
+            total[stage] = total.get(stage, 0) + int(count or 0)
+    return dict(sorted(total.items()))
+
+
 def suite_metrics(episodes: list[dict]) -> dict:
     """The suite's summary over episode metrics; an episode with "error" counts in errors and nowhere else
     (except its wall time)."""
@@ -534,6 +543,11 @@ def suite_metrics(episodes: list[dict]) -> dict:
         "survival_s_total": _r(sum(_values(ok, "lane", "survival_s"))),
         "distance_m_total": _r(sum(_values(ok, "lane", "distance_m"))),
         "centre_deviation_median_m": _r(median(deviations)) if deviations else None,
+        "sim_time_s_total": _r(sum(ep.get("sim_time_s") or 0.0 for ep in ok)),
+        "over_line_s_total": _r(sum(_values(ok, "lane", "over_line_s"))),
+        "oncoming_lane_s_total": _r(sum(_values(ok, "lane", "oncoming_lane_s"))),
+        "frames_total": sum(int((ep.get("latency") or {}).get("frames") or 0) for ep in ok),
+        "dropped_total": _dropped(ok),
         "latency": _pooled_latency(ok),
         "wall_s_total": _r(sum(ep.get("wall_s") or 0.0 for ep in episodes)),
     }

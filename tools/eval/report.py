@@ -138,7 +138,14 @@ def summary_table(summary: Mapping) -> list[str]:
         ("survival, total", _f(s.get("survival_s_total"), 1, unit=" s"), ""),
         ("distance driven, total", _f(s.get("distance_m_total"), 1, unit=" m"), ""),
         ("centre deviation, median over episodes", _f(s.get("centre_deviation_median_m"), 1, 100, " cm"), ""),
+        ("a wheel over a lane line, share of the time", _f(_ratio(s.get("over_line_s_total"),
+                                                                 s.get("sim_time_s_total")), 1, 100, " %"), ""),
+        ("in the oncoming lane, share of the time", _f(_ratio(s.get("oncoming_lane_s_total"),
+                                                             s.get("sim_time_s_total")), 1, 100, " %"), ""),
     ]
+    frames = s.get("frames_total")
+    for stage, count in (s.get("dropped_total") or {}).items():
+        rows.append((f"frames dropped, {stage}", _share(count, frames), ""))
     for stage, lat in (s.get("latency") or {}).items():
         rows.append((f"latency {stage}, p50 / p95",
                      f"{_f(get_in(lat, 'p50_ms'), 1)} / {_f(get_in(lat, 'p95_ms'), 1)} ms", ""))
