@@ -88,3 +88,20 @@ defaults: {clock: realtime, leader: {stop_every_s: 12}, sim_set: {domain_rand: t
     assert "--map udem1 --seed 0 --route random:6 --max-frames 100 --clock realtime --rate 30.0" in text
     assert "--gap 0.4" in text and "--set leader.stop_every_s=12" in text and "--set domain_rand=True" in text
     assert planner_arguments(spec) == ["--policy", "fuse", "--set", "gap.target_m=0.5"]
+
+
+def test_an_episode_counts_as_finished_only_scored_without_error_and_with_the_same_spec(tmp_path):
+    import json
+
+    from tools.eval.cli import finished
+
+    spec = suite_mod.load("smoke").episodes[0]
+    folder = tmp_path / "ep"
+    folder.mkdir()
+    assert not finished(folder, spec)  # nothing there
+    (folder / "episode.json").write_text(json.dumps(spec))
+    (folder / "metrics.json").write_text(json.dumps({"id": spec["id"], "error": "interrupted"}))
+    assert not finished(folder, spec)  # failed or interrupted: run again
+    (folder / "metrics.json").write_text(json.dumps({"id": spec["id"]}))
+    assert finished(folder, spec)
+    assert not finished(folder, dict(spec, seed=spec["seed"] + 1))  # the suite changed the episode

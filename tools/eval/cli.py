@@ -17,7 +17,7 @@ import argparse
 import json
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from pathlib import Path
 from typing import Optional
 
@@ -41,9 +41,10 @@ def episode_folder(run_dir: Path, episode_id: str) -> Path:
 
 
 def finished(folder: Path, spec: dict) -> bool:
-    """Scored, and with the spec it would be run with now (a changed suite reruns the episode)."""
-    spec_file = folder / episode_files.SPEC
-    return ((folder / METRICS).exists() and spec_file.exists()
+    """Scored without error, and with the spec it would be run with now (a changed suite reruns the episode;
+    one that failed or was interrupted runs again)."""
+    spec_file, metrics_file = folder / episode_files.SPEC, folder / METRICS
+    return (metrics_file.exists() and spec_file.exists() and "error" not in json.loads(metrics_file.read_text())
             and json.loads(spec_file.read_text()) == json.loads(json.dumps(spec)))
 
 
@@ -120,13 +121,26 @@ def run(suite: suite_mod.Suite, run_dir: Path, *, only: Optional[str] = None, jo
         return score_episode(folder)
 
     failures = 0
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        futures = {pool.submit(one, spec): spec for spec in todo}
-        for future in as_completed(futures):
-            result = future.result()
-            failures += "error" in result
-            bar.update(1)
-            bar.write(f"{result['id']}: {_line(result)}")
+    pool = ThreadPoolExecutor(max_workers=max(1, jobs))
+    try:
+        pending = {pool.submit(one, spec) for spec in todo}
+        while pending:
+            # A timeout, so that Ctrl-C is seen: the signal may land on one of Zenoh's threads, and a wait
+            # without one would not wake the main thread to raise it.
+            done, pending = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+            for future in done:
+                result = future.result()
+                failures += "error" in result
+                bar.update(1)
+                bar.write(f"{result['id']}: {_line(result)}")
+    except KeyboardInterrupt:
+        # The episodes' processes run in sessions of their own: stop them here, or they would run on.
+        bar.write("interrupted: stopping the running episodes (a rerun goes on from the first unfinished one)")
+        pool.shutdown(wait=False, cancel_futures=True)
+        runner.stop_running()
+        raise
+    finally:
+        pool.shutdown(wait=True)
     bar.close()
     path = write_run_report(run_dir, suite.name, _relative(suite.path), [e["id"] for e in suite.episodes])
     print(f"{len(todo)} episodes run in {time.monotonic() - started:.0f} s; report: {_relative(path)}")
@@ -224,6 +238,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     except suite_mod.SuiteError as err:
         print(f"duckiefollow eval: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        return 130
 
 
 if __name__ == "__main__":

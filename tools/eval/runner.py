@@ -32,6 +32,19 @@ from tools.pipeline import Pipeline, PipelineError
 
 RUN_INFO = "run.json"
 
+_running: set[Pipeline] = set()  # pipelines of episodes in progress, so an interrupted eval can stop them
+_running_lock = threading.Lock()
+_interrupted = threading.Event()  # set once by stop_running: every episode still running ends as interrupted
+
+
+def stop_running() -> None:
+    """Stop every episode's pipeline now (Ctrl-C in the eval); each such episode ends with an error."""
+    _interrupted.set()
+    with _running_lock:
+        pipes = list(_running)
+    for pipe in pipes:
+        pipe.stop(grace=1.0)
+
 
 class BusRecorder:
     """Records every topic of one robot (and the sim's) into a recording file while it is open.
@@ -131,6 +144,8 @@ def _attempt(spec: dict, folder: Path, route: str, max_frames: int, log: Callabl
     info: dict = {"route": route, "max_frames": max_frames, "services": services}
     try:
         with Pipeline(log_dir=folder / "logs", log=lambda text: None) as pipe:
+            with _running_lock:
+                _running.add(pipe)
             meta = {"episode": spec, "route": route, "endpoint": pipe.endpoint}
             recording = folder / episode_files.RECORDING
             with BusRecorder(pipe.bus_args(), recording, pipe.robot, spec["frames"], meta) as rec:
@@ -141,9 +156,13 @@ def _attempt(spec: dict, folder: Path, route: str, max_frames: int, log: Callabl
                 except subprocess.TimeoutExpired:
                     info["error"] = f"timed out after {spec['timeout_s']:g} s of wall time"
                     info["sim_exit"] = None
+                if _interrupted.is_set():  # stopped from outside: not a finished episode, however the sim ended
+                    info["error"] = "interrupted before the episode ended: run it again"
                 time.sleep(0.3)  # the last Command and state of the final frame arrive
                 info["bad_images"] = rec.bad_images
             codes = pipe.stop()
+            with _running_lock:
+                _running.discard(pipe)
             # The router and services end by SIGTERM (a negative code or 0); anything else died on its own.
             info["exit_codes"] = codes
             died = {name: code for name, code in codes.items()
