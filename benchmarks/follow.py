@@ -41,7 +41,9 @@ def suite_for(args) -> suite_mod.Suite:
     """paper6 with this run's maps, seeds, turns, trackers and policy."""
     defaults = {"route": f"random:{args.turns}", "trackers": args.trackers, "policy": args.policy,
                 "max_frames": args.max_frames, "free_frames": args.free_frames, "timeout_s": args.timeout}
-    data = {"name": "follow", "description": f"paper6 with trackers {args.trackers}",
+    default = args.turns == 6 and args.trackers == "aruco" and not args.policy
+    # With the default flags this is paper6 itself (the same episodes, so the same run folder serves both).
+    data = {"name": "paper6" if default else "follow", "description": f"paper6 with trackers {args.trackers}",
             "defaults": defaults,
             "matrix": {"maps": args.maps.split(","), "seeds": [int(s) for s in args.seeds.split(",")]}}
     return suite_mod.from_dict(data, PAPER6.path)
@@ -144,7 +146,8 @@ def main(argv=None) -> int:
                    help="comma-separated tracker services to run (process table names): aruco, dolo or aruco,dolo")
     p.add_argument("--policy", default="",
                    help="the planner's tracker policy (prefer=NAME,... or fuse); default: the planner's own")
-    p.add_argument("--runs", default=str(REPO / "runs/follow"), help="the eval run folder (recordings, report)")
+    p.add_argument("--runs", default=str(REPO / "runs/paper6"),
+                   help="the eval run folder (recordings, report); the default is `duckiefollow eval paper6`'s")
     p.add_argument("--out", default=str(REPO / "docs/follow.md"))
     p.add_argument("--force", action="store_true", help="rerun episodes already finished in --runs")
     p.add_argument("--table-only", action="store_true", help="write the table from --runs/metrics.json, run nothing")
