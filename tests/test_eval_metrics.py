@@ -280,6 +280,12 @@ def test_latency_percentiles_from_wall_times_and_a_dropped_frame():
     assert lat["stages"]["frame->lane"] == {"n": 4, "p50_ms": 25.0, "p95_ms": 38.5, "max_ms": 40.0}
     assert lat["stages"]["frame->command"] == {"n": 4, "p50_ms": 50.0, "p95_ms": 77.0, "max_ms": 80.0}
     assert lat["dropped"] == {"lane": 1, "command": 1}
+    assert lat["frame_rate_hz"] == 1 / DT  # five frames DT apart in wall time
+
+
+def test_a_sim_slower_than_its_rate_shows_in_the_frame_rate():
+    slow = [truth(s, wall_time=WALL0 + 2 * s * DT) for s in range(5)]  # each frame took twice its sim time
+    assert episode_metrics(build(slow))["latency"]["frame_rate_hz"] == 0.5 / DT
 
 
 # --- the whole dict, a recording, series, a suite ----------------------------------------------------------------
@@ -291,7 +297,7 @@ def test_an_empty_episode_gives_nulls_not_nans():
     assert m["frames"] == 0 and m["sim_time_s"] is None
     assert m["safety"]["min_gap_m"] is None and m["lane"]["survival_s"] is None
     assert m["following"]["gap_error_rmse_m"] is None and m["following"]["in_band"] is None
-    assert m["latency"]["stages"]["frame->lane"]["p50_ms"] is None
+    assert m["latency"]["stages"]["frame->lane"]["p50_ms"] is None and m["latency"]["frame_rate_hz"] is None
 
 
 def test_round_trip_through_a_recording_file_counts_the_undecodable(tmp_path):

@@ -415,7 +415,16 @@ def latency_metrics(ep: Episode, config: MetricsConfig) -> dict:
     stages, dropped = {}, {}
     for stage, table in answers.items():
         stages[f"frame->{stage}"], dropped[stage] = _stage(ep.truths, table, config.percentile)
-    return {"stages": stages, "dropped": dropped, "frames": len(ep.truths)}
+    return {"stages": stages, "dropped": dropped, "frames": len(ep.truths), "frame_rate_hz": _frame_rate(ep.truths)}
+
+
+def _frame_rate(truths: list) -> Optional[float]:
+    """Frames the sim published per wall second: in the realtime clock, whether it kept its rate (a sim that
+    renders slower than its rate runs slower than real time, and the pipeline sees a slower world)."""
+    walls = [t.wall_time for t in truths if t.wall_time > 0]
+    if len(walls) < 2 or walls[-1] <= walls[0]:
+        return None
+    return _r((len(walls) - 1) / (walls[-1] - walls[0]))
 
 
 # --- one episode -------------------------------------------------------------------------------------------
@@ -548,6 +557,7 @@ def suite_metrics(episodes: list[dict]) -> dict:
         "oncoming_lane_s_total": _r(sum(_values(ok, "lane", "oncoming_lane_s"))),
         "frames_total": sum(int((ep.get("latency") or {}).get("frames") or 0) for ep in ok),
         "dropped_total": _dropped(ok),
+        "frame_rate_hz_median": _r(median(rates)) if (rates := _values(ok, "latency", "frame_rate_hz")) else None,
         "latency": _pooled_latency(ok),
         "wall_s_total": _r(sum(ep.get("wall_s") or 0.0 for ep in episodes)),
     }

@@ -143,6 +143,7 @@ def summary_table(summary: Mapping) -> list[str]:
         ("in the oncoming lane, share of the time", _f(_ratio(s.get("oncoming_lane_s_total"),
                                                              s.get("sim_time_s_total")), 1, 100, " %"), ""),
     ]
+    rows.append(("frames per wall second (the sim's rate kept?), median", _f(s.get("frame_rate_hz_median"), 1), ""))
     frames = s.get("frames_total")
     for stage, count in (s.get("dropped_total") or {}).items():
         rows.append((f"frames dropped, {stage}", _share(count, frames), ""))
