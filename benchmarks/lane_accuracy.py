@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from services.lane.detector import DEFAULTS, LaneDetector  # noqa: E402
 from shared.camera import Camera  # noqa: E402
 from shared.params import load_params  # noqa: E402
+from tools.eval import metrics  # noqa: E402
 
 STOP_NEAR_M = 0.3  # the goal: detected within this distance of a stop line
 STOP_CLEAR_M = 0.5  # a frame with no stop line this close counts for false alarms
@@ -49,13 +50,9 @@ def nearest_visible(camera: Camera) -> float:
 
 
 def kind_group(kind: str) -> str:
-    if "way" in kind:
-        return "intersection"
-    if kind.startswith("curve"):
-        return "curve"
-    if kind.startswith("straight"):
-        return "straight"
-    return "off-road"
+    """The eval metrics' tile groups (one definition), with tiles outside the road called off-road here."""
+    group = metrics.kind_group(kind)
+    return "off-road" if group == "other" else group
 
 
 def evaluate(folder: Path, detector: LaneDetector, worst: int = 0) -> dict:
