@@ -116,13 +116,6 @@ def write_report(path: Path, generated: str) -> None:
     path.write_text(generated + notes)
 
 
-def _relative(path: str) -> str:
-    try:
-        return str(Path(path).resolve().relative_to(REPO))
-    except ValueError:
-        return path
-
-
 def rerun_flags(args) -> str:
     flags = f" --turns {args.turns}" if args.turns != 6 else ""
     if args.trackers != "aruco":
@@ -130,7 +123,7 @@ def rerun_flags(args) -> str:
     if args.policy:
         flags += f" --policy {args.policy}"
     if args.trackers != "aruco" or args.policy:
-        flags += f" --runs {_relative(args.runs)} --out {_relative(args.out)}"
+        flags += f" --runs {eval_cli.relative(Path(args.runs))} --out {eval_cli.relative(Path(args.out))}"
     return flags
 
 
@@ -166,7 +159,7 @@ def main(argv=None) -> int:
     header = (f"# Follow benchmark: {args.trackers}{policy_text}\n\nThe closed loop in the real gym-duckietown sim: "
               f"router, sim, lane, {tracker_text}{policy_text} and planner as separate processes, lockstep, route "
               f"`random:{args.turns}` per map and seed, recorded and scored from ground truth by `duckiefollow eval` "
-              f"(the full report: `{_relative(str(run_dir / 'report.md'))}`). The planner never reads ground truth."
+              f"(the full report: `{eval_cli.relative(run_dir / 'report.md')}`). The planner never reads ground truth."
               f"\n\nRerun: `.venv/bin/python benchmarks/follow.py{rerun_flags(args)}` ({wall / 60:.0f} min of "
               f"episodes on this machine, 2 cores). "
               f"A rerun rewrites the tables and keeps the notes from \"{NOTES_HEADING[3:]}\" on: check they still "

@@ -84,7 +84,8 @@ def write_run_report(run_dir: Path, suite_name: str, suite_file: str, ids: list[
     return report_mod.write_report(run_dir, suite_name, metrics, figures=False)
 
 
-def _relative(path: Path) -> str:
+def relative(path: Path) -> str:
+    """A path as the repository root sees it, for messages and reports (as given when it lies outside)."""
     try:
         return str(path.resolve().relative_to(REPO))
     except ValueError:
@@ -94,7 +95,7 @@ def _relative(path: Path) -> str:
 def run_suite(args) -> int:
     suite = suite_mod.load(args.suite)
     run_dir = Path(args.output or REPO / "runs" / suite.name)
-    metrics, failures = run(suite, run_dir, only=args.only, jobs=args.jobs, force=args.force)
+    _, failures = run(suite, run_dir, only=args.only, jobs=args.jobs, force=args.force)
     return 1 if failures else 0
 
 
@@ -104,13 +105,13 @@ def run(suite: suite_mod.Suite, run_dir: Path, *, only: Optional[str] = None, jo
     and write the run's report; returns the run's metrics and how many episodes failed to run."""
     chosen = suite.select(only)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / RUN_FILE).write_text(json.dumps({"suite": suite.name, "suite_file": _relative(suite.path),
+    (run_dir / RUN_FILE).write_text(json.dumps({"suite": suite.name, "suite_file": relative(suite.path),
                                                 "description": suite.description,
                                                 "episodes": [e["id"] for e in suite.episodes]}, indent=1))
     todo = [spec for spec in chosen if force or not finished(episode_folder(run_dir, spec["id"]), spec)]
     skipped = len(chosen) - len(todo)
-    print(f"suite {suite.name} ({_relative(suite.path)}): {len(chosen)} episodes, {skipped} already done, "
-          f"{len(todo)} to run, into {_relative(run_dir)}", flush=True)
+    print(f"suite {suite.name} ({relative(suite.path)}): {len(chosen)} episodes, {skipped} already done, "
+          f"{len(todo)} to run, into {relative(run_dir)}", flush=True)
     started = time.monotonic()
     bar = tqdm(total=len(chosen), initial=skipped, unit="episode", desc=suite.name, disable=None,
                file=sys.stdout)
@@ -142,8 +143,8 @@ def run(suite: suite_mod.Suite, run_dir: Path, *, only: Optional[str] = None, jo
     finally:
         pool.shutdown(wait=True)
     bar.close()
-    path = write_run_report(run_dir, suite.name, _relative(suite.path), [e["id"] for e in suite.episodes])
-    print(f"{len(todo)} episodes run in {time.monotonic() - started:.0f} s; report: {_relative(path)}")
+    path = write_run_report(run_dir, suite.name, relative(suite.path), [e["id"] for e in suite.episodes])
+    print(f"{len(todo)} episodes run in {time.monotonic() - started:.0f} s; report: {relative(path)}")
     return json.loads((run_dir / METRICS).read_text()), failures
 
 
@@ -167,7 +168,7 @@ def rescore(run_dir: Path) -> int:
     for folder in tqdm(folders, unit="episode", desc=f"rescoring {run_dir.name}", disable=None, file=sys.stdout):
         score_episode(folder)
     path = write_run_report(run_dir, run["suite"], run["suite_file"], run["episodes"])
-    print(f"rescored {len(folders)} episodes; report: {_relative(path)}")
+    print(f"rescored {len(folders)} episodes; report: {relative(path)}")
     return 0
 
 
@@ -223,9 +224,9 @@ def main(argv: Optional[list[str]] = None) -> int:
                 print(f"duckiefollow eval: no {METRICS} in {run_dir}", file=sys.stderr)
                 return 2
             run = json.loads((run_dir / RUN_FILE).read_text()) if (run_dir / RUN_FILE).exists() else {}
-            rerun = f".venv/bin/duckiefollow eval {run.get('suite', run_dir.name)} -o {_relative(run_dir)}"
+            rerun = f".venv/bin/duckiefollow eval {run.get('suite', run_dir.name)} -o {relative(run_dir)}"
             path = report_mod.publish(run_dir, Path(args.publish[1]), args.pictures, rerun)
-            print(f"wrote {_relative(path)}")
+            print(f"wrote {relative(path)}")
             return 0
         if args.compare:
             return compare_runs(Path(args.compare[0]), Path(args.compare[1]),

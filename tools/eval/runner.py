@@ -136,7 +136,7 @@ def _no_intersections(folder: Path) -> bool:
     return "ERROR" in text and "intersection" in text
 
 
-def _attempt(spec: dict, folder: Path, route: str, max_frames: int, log: Callable[[str], None]) -> dict:
+def _attempt(spec: dict, folder: Path, route: str, max_frames: int) -> dict:
     summary = folder / episode_files.SUMMARY
     summary.unlink(missing_ok=True)
     started = time.monotonic()
@@ -184,11 +184,11 @@ def run_episode(spec: dict, folder: Path, log: Callable[[str], None] = print) ->
     (folder / episode_files.SPEC).write_text(json.dumps(spec, indent=1))
     for stale in (RUN_INFO, "metrics.json"):
         (folder / stale).unlink(missing_ok=True)
-    info = _attempt(spec, folder, spec["route"], spec["max_frames"], log)
+    info = _attempt(spec, folder, spec["route"], spec["max_frames"])
     if "error" in info and spec["route"] and spec["free_route_fallback"] and _no_intersections(folder):
         log(f"{spec['id']}: {spec['map']} has no intersection on its roads: a free route of "
             f"{spec['free_frames']} frames instead")
-        info = _attempt(spec, folder, "", spec["free_frames"], log)
+        info = _attempt(spec, folder, "", spec["free_frames"])
         info["no_intersections"] = True
     (folder / RUN_INFO).write_text(json.dumps(info, indent=1))
     return info
