@@ -60,8 +60,6 @@ class Episode:
     infos: list[schema.CameraInfo] = field(default_factory=list)
     events: list[schema.EpisodeEvent] = field(default_factory=list)
     images: dict[int, schema.Image] = field(default_factory=dict)  # the frames that were recorded (subsampled)
-    # (message type, or "Target/<tracker>" and "Sightings/<tracker>", seq) -> wall time it was received
-    received: dict[tuple[str, int], float] = field(default_factory=dict)
     undecodable: dict[str, int] = field(default_factory=lambda: defaultdict(int))  # key -> count
     map: MapLayout = field(default_factory=MapLayout)
     summary: dict = field(default_factory=dict)  # the sim's, when the folder has one
@@ -101,12 +99,12 @@ def add_records(episode: Episode, records: Iterable[Record]) -> Episode:
         except schema.SchemaError:
             episode.undecodable[record.key] += 1
             continue
-        add_message(episode, msg, record.t)
+        add_message(episode, msg)
     episode.truths.sort(key=lambda t: t.seq)
     return episode
 
 
-def add_message(episode: Episode, msg: schema.Message, received: Optional[float] = None) -> None:
+def add_message(episode: Episode, msg: schema.Message) -> None:
     """One decoded message into its table."""
     if isinstance(msg, schema.GroundTruth):
         episode.truths.append(msg)
@@ -126,11 +124,6 @@ def add_message(episode: Episode, msg: schema.Message, received: Optional[float]
         episode.events.append(msg)
     elif isinstance(msg, schema.Image):
         episode.images[msg.seq] = msg
-    if received is not None and hasattr(msg, "seq"):
-        kind = type(msg).__name__
-        if isinstance(msg, (schema.Target, schema.Sightings)):
-            kind += f"/{msg.tracker}"
-        episode.received.setdefault((kind, msg.seq), received)
 
 
 def load(folder: str | Path) -> Episode:
