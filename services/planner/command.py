@@ -36,13 +36,16 @@ class CommandLaw:
         self.speed = RateLimiter(p.speed.accel_mps2, p.speed.decel_mps2)
 
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
-                path: Optional[PurePursuit], last_omega: float, searching: bool = False) -> tuple[float, float]:
+                path: Optional[PurePursuit], last_omega: float, searching: bool = False,
+                gap_in_bend: Optional[tuple[float, float]] = None) -> tuple[float, float]:
         """``searching``: the leader, seen before, is out of view: in the lane no faster than ``leader.search_mps``
-        (an approach and an intersection path keep their own caps: they end at a line or a tile's edge)."""
+        (an approach and an intersection path keep their own caps: they end at a line or a tile's edge).
+        ``gap_in_bend``: (the gap along the leader's trail, its speed over the ground) for the gap controller,
+        instead of the straight line and our speed plus its rate (None: those)."""
         if state in (sm.STOPPED, sm.WAITING_AT_STOP_LINE):
             self.speed.reset()
             return 0.0, 0.0
-        v_target = self._target_speed(state, leader)
+        v_target = self._target_speed(state, leader, gap_in_bend)
         if searching and state == sm.MOVING_IN_LANE:
             v_target = min(v_target, self.p.leader.search_mps)
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)
@@ -67,9 +70,12 @@ class CommandLaw:
             omega = last_omega * HOLD_DECAY
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
 
-    def _target_speed(self, state: str, leader: Optional[Leader]) -> float:
+    def _target_speed(self, state: str, leader: Optional[Leader], gap_in_bend: Optional[tuple[float, float]]) -> float:
         sp = self.p.speed
-        if leader is not None:
+        if leader is not None and gap_in_bend is not None:
+            gap_m, leader_speed = gap_in_bend
+            v_target = self.gap_ctl.speed(gap_m, leader_speed - self.odom.speed, self.odom.speed)
+        elif leader is not None:
             v_target = self.gap_ctl.speed(leader.distance_m, leader.distance_rate_mps, self.odom.speed)
         else:
             v_target = sp.cruise_mps

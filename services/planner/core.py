@@ -144,7 +144,8 @@ class Planner:
             events = self._events(now)
 
         v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.crossing.path, self._last_cmd[1],
-                                    searching=self.leader_watch.searching(self.leader, now))
+                                    searching=self.leader_watch.searching(self.leader, now),
+                                    gap_in_bend=self._gap_in_bend(now, pose))
         self._last_cmd = (v, omega)
         self.obstacles.drive(v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
@@ -179,6 +180,22 @@ class Planner:
             self.trail.extend_through_bend(now, radius, math.radians(tp.bend_min_deg), tp.bend_run_out_m)
         self.trail.prune(now, pose)
         self.obstacles.follow_path(self.trail.points, pose)
+
+    def _gap_in_bend(self, now: float, pose: Pose) -> Optional[tuple[float, float]]:
+        """In a bend (the leader turned ``trail.bend_min_deg`` or more against us): (the gap along its
+        trail, its speed over the ground from the trail). Between fixes (the marker turned away half-way
+        round) the leader is taken on along the road at that speed from its last fix. Else None: the gap
+        controller takes the straight line and the filter's closing rate, which on a straight are the
+        same and answer a braking leader sooner."""
+        leader = self.leader
+        if (not self.p.gap.along_trail_in_bends or leader is None
+                or abs(leader.yaw_rad) < math.radians(self.p.trail.bend_min_deg)):
+            return None
+        along, speed = self.trail.gap_along(pose), self.trail.leader_speed(leader.seen_at)
+        if along is None or speed is None:
+            return None
+        gap_m, fix_t = along
+        return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""

@@ -39,6 +39,14 @@ gap:
   too_close_m: 0.25           # below: STOPPED (leader_too_close)
   resume_m: 0.32              # above: all clear again (hysteresis)
   too_close_fresh_s: 0.07     # only a measurement this recent (about 2 frames) can say "too close"
+  # In a bend (the leader turned trail.bend_min_deg or more against us), hold the gap along the leader's
+  # trail, with its speed over the ground from the trail (services/planner/trail.py gap_along,
+  # leader_speed), not the straight line and our speed plus its rate. Round a bend the straight line is a
+  # chord: it shrinks while both keep their speed, which reads as a gap too short and a leader braking.
+  # The follower braked to a stop there, let the leader out of view round the bend and drove the rest of
+  # it blind (loop_obstacles, loop_dyn_duckiebots). On a straight the two are the same, and the filter's
+  # rate answers a braking leader sooner. "Too close" is always the straight line.
+  along_trail_in_bends: true
 
 leader:
   unseen_s: 0.6               # FOLLOWING -> MOVING_IN_LANE after this long without the leader

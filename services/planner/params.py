@@ -72,6 +72,7 @@ class Gap(_Group):
     too_close_m: float
     resume_m: float
     too_close_fresh_s: float
+    along_trail_in_bends: bool
 
 
 class Leader(_Group):

@@ -102,6 +102,47 @@ class LeaderTrail:
             keep_from = len(self.points)
         del self.points[:keep_from]
 
+    def gap_along(self, pose: Pose, step_m: float = 0.05, max_ratio: float = 1.5) -> Optional[tuple[float, float]]:
+        """(camera to the leader's last fix along the trail it drove, that fix's time): the gap "along the
+        lane" (GapSpec) when it was last seen.
+
+        Walked in ``step_m`` pieces, so the measurement's frame-to-frame scatter does not add length; the
+        bend extension's guesses are not walked. None when no fix is ahead of the camera, or when the walk
+        is more than ``max_ratio`` times the straight line (then it is not the road between us: a trail
+        left from before a turn we did not follow)."""
+        ahead = [p for p in self.points if not p.synthetic and pose.to_local(p.x, p.y)[0] > self.camera_forward_m]
+        if not ahead:
+            return None
+        cx, cy = pose.to_world(self.camera_forward_m, 0.0)
+        last = ahead[-1]
+        length, x, y = 0.0, cx, cy
+        for p in ahead:
+            piece = math.hypot(p.x - x, p.y - y)
+            if piece >= step_m or p is last:
+                length += piece
+                x, y = p.x, p.y
+        straight = math.hypot(last.x - cx, last.y - cy)
+        return (length, last.t) if length <= max_ratio * max(straight, 1e-6) else None
+
+    def leader_speed(self, at: float, window_s: float = 0.5, min_span_s: float = 0.2) -> Optional[float]:
+        """The leader's speed over the ground at time ``at`` (when it was last measured) from its trail: the
+        straight line from its fix ``window_s`` before to its last fix, over the time between. A leader
+        standing still in view adds no trail points, so its speed falls to zero as ``at`` moves on. None
+        without a fix old enough to span ``min_span_s``."""
+        fixes = [p for p in self.points if not p.synthetic and p.t <= at]
+        if not fixes:
+            return None
+        old = fixes[0]
+        for p in fixes:
+            if p.t > at - window_s:
+                break
+            old = p
+        span = at - old.t
+        if span < min_span_s:
+            return None
+        last = fixes[-1]
+        return math.hypot(last.x - old.x, last.y - old.y) / span
+
     def reach_m(self, pose: Pose) -> float:
         """How far ahead of us the trail goes (0 when there is none)."""
         if not self.points:
