@@ -84,6 +84,18 @@ def test_leader_that_stops_dead_stops_the_follower_short_of_it():
     assert log[-1][0] in ("STOPPED", "FOLLOWING")
 
 
+def test_two_tight_right_bends_are_followed_without_braking_to_a_stop():
+    # Round a right bend the straight line to the leader shrinks while both keep their speed. Held on
+    # that line, the follower braked to a stop half-way round and let the leader out of view.
+    bends = [("straight", 0.9), ("curve", "RIGHT"), ("straight", 0.6), ("curve", "RIGHT"), ("straight", 0.9)]
+    for seed in (0, 1):
+        world, planner, log = drive(bends, 10.0, seed=seed)
+        assert not world.collided and min(world.gaps[30:]) > 0.3
+        speeds = [entry[3] for entry in log[30:]]
+        assert min(speeds) > 0.05, f"seed {seed}: braked to {min(speeds):.2f} m/s"
+        assert max(abs(entry[4]) for entry in log) < 0.12
+
+
 # --- a leader that behaves like a robot ------------------------------------------------------------
 
 THREE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.9), ("intersection", "RIGHT"),

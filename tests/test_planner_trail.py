@@ -61,3 +61,58 @@ def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter
     assert not trail.extend_through_bend(31.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)  # once
     trail.add(32.0, me, 0.3, 0.0)  # seen again: the guess gives way
     assert not any(p.synthetic for p in trail.points)
+
+
+def quarter_bend_trail(radius: float = 0.176, speed: float = 0.2, rate: float = 30.0) -> LeaderTrail:
+    """A leader's trail seen from a follower standing at the origin: 0.3 m straight along x, then a right
+    quarter circle, the leader at ``speed``; fixes of its marker as the camera (at the axle) sees them."""
+    trail = LeaderTrail(camera_forward_m=0.0)
+    me = Pose(0.0, 0.0, 0.0)
+    s, t = 0.1, 0.0
+    length = 0.3 + radius * math.pi / 2
+    while s <= length:
+        if s <= 0.3:
+            x, y = s, 0.0
+        else:
+            a = (s - 0.3) / radius
+            x, y = 0.3 + radius * math.sin(a), -radius * (1 - math.cos(a))
+        trail.add(t, me, math.hypot(x, y), math.atan2(y, x))
+        s += speed / rate
+        t += 1 / rate
+    return trail
+
+
+def test_the_gap_along_a_bend_is_the_road_driven_not_the_straight_line():
+    radius = 0.176
+    trail = quarter_bend_trail(radius)
+    gap, fix_t = trail.gap_along(Pose(0.0, 0.0, 0.0))
+    road = 0.3 + radius * math.pi / 2  # from the camera (at the origin) to the leader's last fix
+    end = trail.points[-1]
+    assert gap == pytest.approx(road, abs=0.02)
+    assert gap > math.hypot(end.x, end.y) + 0.05  # the chord is much shorter
+    assert fix_t == end.t
+
+
+def test_the_gap_along_ignores_the_measurements_scatter_and_a_trail_that_is_not_the_road_between_us():
+    trail = LeaderTrail(camera_forward_m=0.0)
+    for i in range(60):  # a straight trail, each fix 1 cm off to alternate sides
+        trail.add(i / 30, Pose(0.0, 0.0, 0.0), 0.1 + i * 0.01, math.atan2(0.01 * (-1) ** i, 0.1 + i * 0.01))
+    gap, _ = trail.gap_along(Pose(0.0, 0.0, 0.0))
+    assert gap == pytest.approx(0.69, abs=0.05)  # walked fix by fix it would be ~1.2
+    u_turn = LeaderTrail(camera_forward_m=0.0)
+    for i in range(80):  # out 0.4 m and back alongside: the last fix is 0.1 m off, 0.8 m of road away
+        a = i / 79 * math.pi
+        u_turn.add(i / 30, Pose(0.0, 0.0, 0.0), *_polar(0.3 + 0.2 * math.sin(a), -0.05 + 0.05 * math.cos(a)))
+    assert u_turn.gap_along(Pose(0.0, 0.0, 0.0)) is None
+
+
+def _polar(x: float, y: float) -> tuple[float, float]:
+    return math.hypot(x, y), math.atan2(y, x)
+
+
+def test_the_leaders_speed_from_its_trail_and_zero_once_it_stands_still():
+    trail = quarter_bend_trail(speed=0.2)
+    last_t = trail.points[-1].t
+    assert trail.leader_speed(last_t) == pytest.approx(0.2, abs=0.01)  # round the bend too: its chord over 0.5 s
+    assert trail.leader_speed(last_t + 2.0) < 0.05  # seen standing there: no new fixes
+    assert LeaderTrail(0.0).leader_speed(1.0) is None
