@@ -59,8 +59,33 @@ def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter
     assert end.x == pytest.approx(0.2 + r, abs=0.01)
     assert end.y == pytest.approx(-r - 0.3, abs=0.01)
     assert not trail.extend_through_bend(31.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)  # once
-    trail.add(32.0, me, 0.3, 0.0)  # seen again: the guess gives way
+    trail.add(32.0, me, 0.3, 0.0)  # seen again far from where the guess went: the guess gives way
     assert not any(p.synthetic for p in trail.points)
+
+
+def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_bend_to_steer_round():
+    r = 0.175
+    me = Pose(0.0, 0.0, 0.0)
+    trail = LeaderTrail(camera_forward_m=0.0)
+    pts = [(x, 0.0, 0.0) for x in [0.05 + 0.01 * i for i in range(16)]]
+    for i in range(1, 11):
+        a = (math.pi / 4) * i / 10
+        pts.append((0.2 + r * math.sin(a), -(r - r * math.cos(a)), -a))
+    for t, (x, y, h) in enumerate(pts):
+        trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
+    assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
+    # We drive round the first part of the bend ourselves and the leader is seen again, 2 cm off the
+    # guessed exit road, 0.2 m beyond the bend: the guessed bend between us and it stays.
+    here = Pose(0.2 + r * math.sin(math.pi / 8), -(r - r * math.cos(math.pi / 8)), -math.pi / 8)
+    trail.prune(31.0, here)
+    seen = (0.2 + r + 0.02, -r - 0.2)
+    lx, ly = here.to_local(*seen)
+    trail.add(32.0, here, math.hypot(lx, ly), math.atan2(ly, lx), -math.pi / 2)
+    assert trail.points[-1].synthetic is False and any(p.synthetic for p in trail.points)
+    # Pure pursuit still steers round the bend (curvature near 1/r), not across it towards the new fix.
+    assert trail.curvature(here, 0.25) < -0.8 / r
+    gap, _ = trail.gap_along(here)
+    assert gap > math.hypot(lx, ly) + 0.03  # along the bend, longer than the straight line
 
 
 def quarter_bend_trail(radius: float = 0.176, speed: float = 0.2, rate: float = 30.0) -> LeaderTrail:

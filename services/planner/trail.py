@@ -30,8 +30,9 @@ class _Point:
 
 class LeaderTrail:
     def __init__(self, camera_forward_m: float, spacing_m: float = 0.01, max_age_s: float = 8.0,
-                 max_points: int = 400):
+                 max_points: int = 400, bridge_m: float = 0.10):
         self.camera_forward_m = camera_forward_m
+        self.bridge_m = bridge_m
         self.spacing_m = spacing_m
         self.max_age_s = max_age_s
         self.max_points = max_points
@@ -44,16 +45,30 @@ class LeaderTrail:
 
     def add(self, t: float, pose: Pose, distance_m: float, bearing_rad: float, yaw_rad: float = 0.0) -> None:
         """One fix of the leader's marker, seen from ``pose`` (the axle; the camera is ahead of it)."""
-        if self.points and self.points[-1].synthetic:
-            self.points = [p for p in self.points if not p.synthetic]  # seen again: the guess gives way
-        self.extended = False
         lx = self.camera_forward_m + distance_m * math.cos(bearing_rad)
         ly = distance_m * math.sin(bearing_rad)
         x, y = pose.to_world(lx, ly)
+        if self.points and self.points[-1].synthetic:
+            self._seen_again(x, y)
+        self.extended = False
         if self.points and math.hypot(x - self.points[-1].x, y - self.points[-1].y) < self.spacing_m:
             return
         self.points.append(_Point(t, x, y, wrap_angle(pose.theta + yaw_rad)))
         del self.points[:-self.max_points]
+
+    def _seen_again(self, x: float, y: float) -> None:
+        """The leader is seen again at (x, y) after the bend was completed for it. Where the guess passes
+        within ``bridge_m`` of the new fix it was right: the guessed road up to there stays, the part
+        beyond goes. Dropping it all left the trail with nothing between our last fixes, short of the
+        bend, and the new one beyond it, and pure pursuit cut straight across: on loop_obstacles the
+        follower left the bend 7 cm wide and hit a cone. Else the guess was wrong and all of it goes."""
+        guessed = [i for i, p in enumerate(self.points) if p.synthetic]
+        nearest = min(guessed, key=lambda i: math.hypot(self.points[i].x - x, self.points[i].y - y))
+        near = self.points[nearest]
+        if math.hypot(near.x - x, near.y - y) <= self.bridge_m:
+            del self.points[nearest:]
+        else:
+            self.points = [p for p in self.points if not p.synthetic]
 
     def extend_through_bend(self, t: float, radius: dict, min_turn_rad: float, run_out_m: float) -> bool:
         """The leader vanished: if it was part-way round a bend, finish the bend for it.
@@ -107,10 +122,13 @@ class LeaderTrail:
         lane" (GapSpec) when it was last seen.
 
         Walked in ``step_m`` pieces, so the measurement's frame-to-frame scatter does not add length; the
-        bend extension's guesses are not walked. None when no fix is ahead of the camera, or when the walk
+        bend extension's guesses beyond the last fix are not walked. None when no fix is ahead of the camera, or when the walk
         is more than ``max_ratio`` times the straight line (then it is not the road between us: a trail
         left from before a turn we did not follow)."""
-        ahead = [p for p in self.points if not p.synthetic and pose.to_local(p.x, p.y)[0] > self.camera_forward_m]
+        fixes = [i for i, p in enumerate(self.points) if not p.synthetic]
+        if not fixes:
+            return None
+        ahead = [p for p in self.points[:fixes[-1] + 1] if pose.to_local(p.x, p.y)[0] > self.camera_forward_m]
         if not ahead:
             return None
         cx, cy = pose.to_world(self.camera_forward_m, 0.0)
