@@ -122,9 +122,9 @@ class LeaderTrail:
         lane" (GapSpec) when it was last seen.
 
         Walked in ``step_m`` pieces, so the measurement's frame-to-frame scatter does not add length; the
-        bend extension's guesses beyond the last fix are not walked. None when no fix is ahead of the camera, or when the walk
-        is more than ``max_ratio`` times the straight line (then it is not the road between us: a trail
-        left from before a turn we did not follow)."""
+        bend extension's guesses beyond the last fix are not walked. None when no fix is ahead of the
+        camera, or when the walk is more than ``max_ratio`` times the straight line (then it is not the
+        road between us: a trail left from before a turn we did not follow)."""
         fixes = [i for i, p in enumerate(self.points) if not p.synthetic]
         if not fixes:
             return None
