@@ -41,6 +41,8 @@ from shared import schema
 # Transitions one step may chain, bounded: STOPPED -> MOVING_IN_LANE -> APPROACHING_INTERSECTION ->
 # WAITING_AT_STOP_LINE -> TURNING_* is the longest (all clear again, at the line, its action known).
 MAX_CHAIN = 5
+IN_LANE_BENDS = (sm.FOLLOWING, sm.MOVING_IN_LANE)  # where the gap is held along the trail in a bend
+BEND_NO_LINE_S = 1.0  # ... once no stop line has been in view for this long: a lane's bend, not an intersection
 
 
 class Planner:
@@ -79,6 +81,7 @@ class Planner:
         self._last_seq = 0
         self._last_cmd = (0.0, 0.0)
         self._lane_stale = False
+        self._red_line_seen_at: Optional[float] = None  # the last frame with a stop line in view
         self.fired: list[tuple[str, str, str]] = []  # the last step's (from, event, to), for logs and tests
 
     # --- inputs that arrive between frames ----------------------------------
@@ -182,14 +185,19 @@ class Planner:
         self.obstacles.follow_path(self.trail.points, pose)
 
     def _gap_in_bend(self, now: float, pose: Pose) -> Optional[tuple[float, float]]:
-        """In a bend (the leader turned ``trail.bend_min_deg`` or more against us): (the gap along its
-        trail, its speed over the ground from the trail). Between fixes (the marker turned away half-way
-        round) the leader is taken on along the road at that speed from its last fix. Else None: the gap
-        controller takes the straight line and the filter's closing rate, which on a straight are the
-        same and answer a braking leader sooner."""
+        """In a bend of the lane (the leader turned ``trail.bend_min_deg`` or more against us, and no stop
+        line in view for ``BEND_NO_LINE_S``): (the gap along its trail, its speed over the ground from the
+        trail). Between fixes (the marker turned away half-way round) the leader is taken on along the road
+        at that speed from its last fix. Else None: the gap controller takes the straight line and the
+        filter's closing rate, which on a straight are the same and answer a braking leader sooner. Not at
+        an intersection: there the follower stops at its line whatever the gap, and hurrying to it after a
+        leader turning beyond (regress_4way_adam seed 0, DOLO) it stood too close, the leader drove out of
+        view and its RIGHT was never seen."""
         leader = self.leader
-        if (not self.p.gap.along_trail_in_bends or leader is None
-                or abs(leader.yaw_rad) < math.radians(self.p.trail.bend_min_deg)):
+        if (not self.p.gap.along_trail_in_bends or leader is None or self.fsm.state not in IN_LANE_BENDS
+                or abs(leader.yaw_rad) < math.radians(self.p.trail.bend_min_deg)
+                or (self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
+                or self.stop_line_remaining() is not None):
             return None
         along, speed = self.trail.gap_along(pose), self.trail.leader_speed(leader.seen_at)
         if along is None or speed is None:
@@ -203,6 +211,8 @@ class Planner:
         self.lanes.fold_in(lane, pose, self.odom.distance, self._last_cmd[1],
                            along_grid=self.fsm.state in sm.IN_LANE and self.crossing.path is None)
         self.lanes.note(lane.valid or in_manoeuvre or self._trail_guides(pose), now)
+        if lane.stop_line_distance_m is not None:
+            self._red_line_seen_at = now
         if lane.stop_line_distance_m is None or in_manoeuvre:
             return
         remaining = lane.stop_line_distance_m + self.camera_forward_m
