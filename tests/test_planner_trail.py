@@ -41,17 +41,22 @@ def test_pure_pursuit_on_a_straight_trail_steers_back_to_it():
     assert trail.target(me, 2.0) is None  # the trail does not reach that far
 
 
-def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter_circle():
+def half_bend_trail(r: float, me: Pose) -> LeaderTrail:
+    """Straight ahead for 0.2 m, then 45 degrees of a right bend of radius r, seen from ``me``."""
     trail = LeaderTrail(camera_forward_m=0.0)
-    r = 0.175
-    me = Pose(0.0, 0.0, 0.0)
-    # Straight ahead for 0.2 m, then 45 degrees of a right bend of radius r, seen from the origin.
     pts = [(x, 0.0, 0.0) for x in [0.05 + 0.01 * i for i in range(16)]]
     for i in range(1, 11):
         a = (math.pi / 4) * i / 10
         pts.append((0.2 + r * math.sin(a), -(r - r * math.cos(a)), -a))
     for t, (x, y, h) in enumerate(pts):
         trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
+    return trail
+
+
+def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter_circle():
+    r = 0.175
+    me = Pose(0.0, 0.0, 0.0)
+    trail = half_bend_trail(r, me)
     assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
     end = trail.points[-1]
     assert end.heading == pytest.approx(-math.pi / 2, abs=0.02)  # the bend finished at 90 degrees
@@ -65,14 +70,7 @@ def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter
 
 def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_bend_to_steer_round():
     r = 0.175
-    me = Pose(0.0, 0.0, 0.0)
-    trail = LeaderTrail(camera_forward_m=0.0)
-    pts = [(x, 0.0, 0.0) for x in [0.05 + 0.01 * i for i in range(16)]]
-    for i in range(1, 11):
-        a = (math.pi / 4) * i / 10
-        pts.append((0.2 + r * math.sin(a), -(r - r * math.cos(a)), -a))
-    for t, (x, y, h) in enumerate(pts):
-        trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
+    trail = half_bend_trail(r, Pose(0.0, 0.0, 0.0))
     assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
     # We drive round the first part of the bend ourselves and the leader is seen again, 2 cm off the
     # guessed exit road, 0.2 m beyond the bend: the guessed bend between us and it stays.
