@@ -17,6 +17,7 @@ from tools.tap import RateMeter
 
 START_TIMEOUT_S = 60.0  # sim import and construction, on a loaded 2-core box
 RATE_WINDOW_S = 5.0
+DECLARE_TIMEOUT_S = 30.0  # the admin space, asked until every node's declarations are there
 
 
 def test_every_declared_name_is_in_the_registry_and_every_subscription_has_a_publisher():
@@ -79,7 +80,14 @@ def test_each_running_node_declares_and_sends_what_the_table_says(tmp_path):
         pipe.wait_alive(timeout=START_TIMEOUT_S)
 
         # Declarations, from the router's admin space: each node's own publishers, subscribers, queryables.
-        problems = bus_graph.differences(PROCESSES, bus_graph.on_bus(node.session))
+        # Asked again until they agree: on a loaded box the router's reply can miss the 2 s of one query
+        # (CI once saw no node at all), and a node may declare its last subscriber after its token.
+        deadline = time.monotonic() + DECLARE_TIMEOUT_S
+        while True:
+            problems = bus_graph.differences(PROCESSES, bus_graph.on_bus(node.session, timeout=5.0))
+            if not problems or time.monotonic() > deadline:
+                break
+            time.sleep(0.5)
         assert not problems, "\n".join(problems)
 
         # Samples: every declared topic flows, and nothing else does.
