@@ -37,11 +37,18 @@ def test_the_grid_averages_noisy_road_directions_and_snaps_any_heading_to_a_road
 
 
 def test_offset_from_the_remembered_lane_centre_and_its_memory():
-    grid = RoadGrid(angle=0.0, centre=(1.0, -0.02, 5.0))  # lane centre 2 cm right of y=0, along +x
+    grid = RoadGrid(angle=0.0, centre=(1.0, -0.02, 5.0, 0.0))  # lane centre 2 cm right of y=0, along +x
     assert grid.offset_of(1.4, 0.01, 0.0, now_distance=5.3, memory_m=0.5) == pytest.approx(0.03)
-    # right of a road along +y
-    assert grid.offset_of(1.4, 0.01, math.pi / 2, now_distance=5.3, memory_m=0.5) == pytest.approx(-0.4)
+    assert grid.offset_of(1.4, 0.01, 0.3, now_distance=5.3, memory_m=0.5) is not None  # the same road, skewed
     assert grid.offset_of(1.4, 0.01, 0.0, now_distance=5.6, memory_m=0.5) is None  # too long ago
+
+
+def test_a_lane_centre_left_on_another_road_gives_no_offset():
+    # Left on a road along +x half-way round a bend; the heading has since passed 45 degrees, so the
+    # nearest road is along -y (a right bend) or +y, or the way back: none of them is the point's road.
+    grid = RoadGrid(angle=0.0, centre=(1.0, -0.02, 5.0, 0.0))
+    for road in (-math.pi / 2, math.pi / 2, math.pi):
+        assert grid.offset_of(1.3, -0.25, road, now_distance=5.2, memory_m=0.5) is None
 
 
 def _lane(seq, offset, heading, status="ok", stop=None, valid=True):
@@ -103,6 +110,29 @@ def test_the_approach_steers_back_onto_the_remembered_lane_when_estimates_go_wro
     for seq in range(46, 52):
         cmd_q, _ = q.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45))
     assert cmd_q.angular_radps > 0.5  # the lane PID believes the bad estimate
+
+
+def _approach_after_a_bend(*sets: str) -> float:
+    """The yaw rate entering an approach just out of a right bend, with the lane centre last remembered on
+    the road before the bend (the bend's own estimates are too skewed to fold in)."""
+    p = planner("trail.enabled=false", *sets)
+    for seq in range(40):  # straight road along +x: the grid and a lane-centre point on it
+        p.step(_lane(seq, 0.0, 0.0), _target(seq, 0.45))
+    x, y = p.odom.pose.x, p.odom.pose.y
+    p.odom.pose = Pose(x + 0.2, y - 0.2, -1.2)  # round the bend, 69 degrees right: the nearest road is -y
+    cmd = None
+    for seq in range(40, 46):  # 0.37 rad left of the new road, 2 cm left of its lane centre; a line ahead
+        cmd, _ = p.step(_lane(seq, 0.02, 0.37, stop=0.45 - 0.005 * (seq - 40)), _target(seq, 0.45))
+    assert p.fsm.state == sm.APPROACHING_INTERSECTION
+    return cmd.angular_radps
+
+
+def test_a_lane_centre_left_before_a_bend_does_not_steer_the_approach_after_it():
+    # Measured against the old road's lane centre the offset is 20 cm: full lock, as in udem1 seed 2
+    # (-4 rad/s for 5 frames, 53 degrees off the road). The lane estimate alone gives a moderate turn back.
+    lane_only = _approach_after_a_bend("road.approach_on_grid=false")
+    assert -2.0 < lane_only < 0.0
+    assert _approach_after_a_bend() == pytest.approx(lane_only, abs=1e-9)
 
 
 def _path_lead_in(*sets: str) -> float:

@@ -46,7 +46,7 @@ class LaneWatch:
         self.grid.fold_in(road_theta, p.weight)
         road = self.grid.road(road_theta)
         d = lane.lateral_offset_m  # the lane centre is d to our right
-        self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance)
+        self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance, road)
 
     def grid_lane(self, pose: Pose, distance: float) -> tuple[float, Optional[float]]:
         """The grid road nearest our heading, and our offset from the remembered lane centre (None: too old)."""

@@ -27,7 +27,8 @@ class RoadGrid:
     The odometry starts on a straight lane, along it: the grid starts at 0."""
 
     angle: float = 0.0  # in [-pi/4, pi/4)
-    centre: Optional[tuple[float, float, float]] = None  # (x, y, odometry distance): a lane-centre point
+    # (x, y, odometry distance, road direction): a lane-centre point, and the road it lies on
+    centre: Optional[tuple[float, float, float, float]] = None
 
     def fold_in(self, road_theta: float, weight: float) -> None:
         self.angle = wrap_quarter(self.angle + weight * wrap_quarter(road_theta - self.angle))
@@ -37,8 +38,12 @@ class RoadGrid:
         return self.angle + round((heading - self.angle) / QUARTER) * QUARTER
 
     def offset_of(self, x: float, y: float, road: float, now_distance: float, memory_m: float) -> Optional[float]:
-        """Lateral offset (+ left) of (x, y) from the last lane-centre point, if it is recent."""
+        """Lateral offset (+ left) of (x, y) from the last lane-centre point, if it is recent and lies on
+        ``road``. A point left on another road (a bend's first half, before the heading passed 45 degrees)
+        says nothing about this one's lane: measured against it, the offset is a tile's width off."""
         if self.centre is None or now_distance - self.centre[2] > memory_m:
             return None
-        cx, cy, _ = self.centre
+        cx, cy, _, centre_road = self.centre
+        if abs(math.remainder(road - centre_road, math.tau)) >= QUARTER / 2:
+            return None
         return -(x - cx) * math.sin(road) + (y - cy) * math.cos(road)
