@@ -2,7 +2,8 @@
 and the figures command built on it (benchmarks/tracker_figures.py).
 
 The recording is made here from the committed sim frames of tests/data/aruco (JPEG, with the
-CameraInfo and GroundTruth the sim published for them): six frames, one without the leader.
+CameraInfo and GroundTruth the sim published for them): six scenes, one without the leader, each
+held for as many frames as a DOLO lock takes (a robot standing still for a tenth of a second).
 """
 
 from __future__ import annotations
@@ -14,9 +15,11 @@ import msgspec
 import pytest
 
 from benchmarks import tracker_accuracy as ta
+from services.tracker.association import AssociationParams
 from shared import keys, recording, schema
 
 DATA = Path(__file__).parent / "data" / "aruco"
+HOLD = int(AssociationParams().confirm_hits)  # frames per scene: DOLO locks on the last of them
 
 
 @pytest.fixture(scope="module")
@@ -26,9 +29,11 @@ def tiny_recording(tmp_path_factory) -> Path:
     with recording.RecordingWriter(path) as writer:
         info = msgspec.convert(frames[0]["info"], schema.CameraInfo)
         writer.write(keys.CAMERA_INFO.key(), schema.encode(info))
-        for seq, frame in enumerate(frames):
+        for seq in range(len(frames) * HOLD):
+            scene, held = divmod(seq, HOLD)
+            frame = frames[scene]
             jpeg = (DATA / frame["file"]).read_bytes()
-            stamp = 3.0 * seq  # apart beyond the association memory: each frame stands alone
+            stamp = 3.0 * scene + held / 30  # scenes apart beyond the association memory: each stands alone
             image = schema.Image(seq=seq, stamp=stamp, width=info.width, height=info.height, encoding="jpeg",
                                  data=jpeg)
             truth = msgspec.convert(dict(frame["truth"], seq=seq, stamp=stamp), schema.GroundTruth)
@@ -46,13 +51,13 @@ def test_modes_run_on_the_same_frames_and_the_table_has_both(tiny_recording, tmp
     doc = json.loads(json_path.read_text())["modes"]
     assert set(doc) == {"aruco", "dolo"}
     aruco, dolo = doc["aruco"]["rows"], doc["dolo"]["rows"]
-    assert len(aruco) == len(dolo) == 6
+    assert len(aruco) == len(dolo) == 6 * HOLD
     assert [(r["recording"], r["seq"]) for r in aruco] == [(r["recording"], r["seq"]) for r in dolo]
     # Each mode's own visibility rule; the no-marker frame is not visible to either.
     assert doc["aruco"]["visible_by"] == "marker_visible" and doc["dolo"]["visible_by"] == "leader_visible"
-    assert sum(r["visible"] for r in aruco) == sum(r["visible"] for r in dolo) == 5
-    assert doc["aruco"]["within"]["detected"] == 5  # ArUco finds all five committed marker frames
-    assert doc["dolo"]["within"]["detected"] >= 3
+    assert sum(r["visible"] for r in aruco) == sum(r["visible"] for r in dolo) == 5 * HOLD
+    assert doc["aruco"]["within"]["detected"] == 5 * HOLD  # ArUco finds all five committed marker frames
+    assert doc["dolo"]["within"]["detected"] >= 3  # a lock on the last frame of at least three scenes
     assert any(r["found"] and r["distance_error_m"] is not None for r in dolo)
     # One table: a column per mode within 1 m and beyond, one row per mode and band.
     head = next(line for line in table.splitlines() if line.startswith("| |"))
@@ -65,8 +70,8 @@ def test_modes_run_on_the_same_frames_and_the_table_has_both(tiny_recording, tmp
 def test_one_mode_prints_the_aruco_table(tiny_recording, capsys):
     assert ta.main([str(tiny_recording), "--mode", "aruco", "--no-timing"]) == 0
     out = capsys.readouterr().out
-    assert "| detection rate (marker visible) | 100.0 % (5/5) | ≥ 95 % |" in out
-    assert "| false detections (marker not visible) | 0/1 | |" in out
+    assert f"| detection rate (marker visible) | 100.0 % ({5 * HOLD}/{5 * HOLD}) | ≥ 95 % |" in out
+    assert f"| false detections (marker not visible) | 0/{HOLD} | |" in out
     assert "dolo" not in out
 
 

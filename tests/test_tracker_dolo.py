@@ -65,15 +65,43 @@ def robot(x: float, y: float, hist=None, score: float = 0.95) -> Candidate:
     return Candidate(np.array([x, y]), np.array([u - size, 240 - size, u + size, 240 + size]), hist, score)
 
 
+CONFIRM = AssociationParams().confirm_hits
+
+
+def seen_for_a_lock(assoc: LeaderAssociation, candidates: list[Candidate], t: float):
+    """The same candidates in as many frames as a lock takes (1/30 s apart, the last at ``t``): the last
+    frame's decision."""
+    decisions = [assoc.update(candidates, t - (CONFIRM - 1 - k) / 30) for k in range(int(CONFIRM))]
+    assert all(d.index is None for d in decisions[:-1]), "a lock before it was confirmed"
+    return decisions[-1]
+
+
 def test_first_lock_is_the_robot_where_a_leader_is_expected():
     assoc = LeaderAssociation(AssociationParams(expect_x_m=0.45))
-    decision = assoc.update([robot(0.30, 0.25), robot(0.50, 0.0)], 0.0)
+    decision = seen_for_a_lock(assoc, [robot(0.30, 0.25), robot(0.50, 0.0)], 0.0)
     assert (decision.index, decision.event, decision.track_id) == (1, "acquired", 1)
+
+
+def test_one_frames_strong_detection_is_no_lock_and_a_robot_seen_frame_after_frame_is():
+    # udem1: the leader long gone round a bend, a house wall scored 0.68 "duckiebot" in one frame, 1 m ahead;
+    # taken for the leader, it steered the follower left off the road.
+    assert CONFIRM >= 2
+    assoc = LeaderAssociation()
+    seen_for_a_lock(assoc, [robot(0.45, 0.0)], 0.0)
+    assert [assoc.update([], t / 30).event for t in range(1, 40)].count("lost") == 1
+    flashes = [assoc.update([robot(0.95, 0.1)] if k % 2 == 0 else [], 5.0 + k * 0.2) for k in range(10)]
+    assert all(d.index is None for d in flashes), "a detection never seen twice in a row is no lock"
+    assert assoc.update([robot(0.95, 0.1)], 7.0).index is None  # a first sighting: tentative
+    assert assoc.update([robot(0.5, 0.0)], 7.0 + 1 / 30).index is None  # another place: not the same track
+    decision = seen_for_a_lock(assoc, [robot(0.6, 0.05)], 8.0)
+    assert (decision.index, decision.event) == (0, "switched")
+    single = LeaderAssociation(AssociationParams(confirm_hits=1))  # the old rule: the first frame locks
+    assert single.update([robot(0.95, 0.1)], 0.0).event == "acquired"
 
 
 def test_the_track_keeps_to_its_robot_when_another_comes_nearer_and_crisper():
     assoc = LeaderAssociation()
-    assoc.update([robot(0.50, 0.0)], 0.0)
+    seen_for_a_lock(assoc, [robot(0.50, 0.0)], 0.0)
     for k in range(1, 30):
         t = k / 30
         leader = robot(0.50 + 0.1 * t, 0.02 * t)  # drifting slowly
@@ -85,12 +113,12 @@ def test_the_track_keeps_to_its_robot_when_another_comes_nearer_and_crisper():
 def test_a_vanished_track_is_lost_once_a_robot_elsewhere_is_refused_and_after_the_memory_a_switch():
     p = AssociationParams(lost_after_s=0.5, memory_s=2.0)
     assoc = LeaderAssociation(p)
-    assoc.update([robot(0.5, 0.0)], 0.0)
+    seen_for_a_lock(assoc, [robot(0.5, 0.0)], 0.0)
     events = [assoc.update([], t).event for t in (0.1, 0.3, 0.6, 0.7)]
     assert events == ["", "", "lost", ""]
     parked = robot(0.9, 0.5)  # 0.64 m from where the leader was: beyond where it could have got to
     assert assoc.update([parked], 0.8).index is None
-    later = assoc.update([parked], 2.5)  # the memory has run out: take it, and say it may be another robot
+    later = seen_for_a_lock(assoc, [parked], 2.5)  # the memory has run out: take it, and say it may be another robot
     assert (later.index, later.event, later.track_id) == (0, "switched", 2)
 
 
@@ -100,14 +128,14 @@ def test_the_leader_seen_again_where_it_was_heading_is_reacquired_not_switched()
         assoc.update([robot(0.5, 0.03 * k)], k / 30)
     assoc.update([], 0.3)
     assert assoc.update([], 0.7).event == "lost"
-    again = assoc.update([robot(0.5, 0.03 * 9 + 0.3 * 0.6)], 0.9)
+    again = seen_for_a_lock(assoc, [robot(0.5, 0.03 * 9 + 0.3 * 0.6)], 0.9)
     assert again.event == "acquired" and again.track_id == 2
 
 
 def test_appearance_breaks_a_tie_between_two_robots_at_the_predicted_place():
     red, blue = np.array([1.0, 0.0]), np.array([0.0, 1.0])
     assoc = LeaderAssociation()
-    assoc.update([robot(0.5, 0.0, red)], 0.0)
+    seen_for_a_lock(assoc, [robot(0.5, 0.0, red)], 0.0)
     decision = assoc.update([robot(0.5, 0.01, blue), robot(0.5, -0.01, red)], 1 / 30)
     assert decision.index == 1
 
@@ -138,9 +166,11 @@ def test_the_mode_finds_the_leader_in_a_sim_frame_and_reports_everything_it_saw(
                                              camera_height_m=cam.height_m, camera_pitch_rad=cam.pitch_rad,
                                              camera_forward_m=cam.forward_m))
     bgr = cv2.imread(str(path))
-    target = tracker.on_image(schema.Image(seq=3, stamp=0.1, width=bgr.shape[1], height=bgr.shape[0],
-                                           data=bgr.tobytes()))
-    assert target.found and target.tracker == "dolo" and target.seq == 3
+    for seq in range(1, int(CONFIRM) + 1):  # the same frame as often as a lock takes: the last answer
+        target = tracker.on_image(schema.Image(seq=seq, stamp=seq / 30, width=bgr.shape[1], height=bgr.shape[0],
+                                               data=bgr.tobytes()))
+    seq = int(CONFIRM)
+    assert target.found and target.tracker == "dolo" and target.seq == seq
     # Both of the rear marker's centre, as ArUco measures them.
     _, rear_bearing = rear_point(truth["distance_m"], truth["bearing_rad"], truth["yaw_rad"], cam.height_m)
     assert target.distance_m == pytest.approx(truth["rear_distance_m"], abs=0.08)
@@ -152,7 +182,7 @@ def test_the_mode_finds_the_leader_in_a_sim_frame_and_reports_everything_it_saw(
     assert target.distance_sigma_m > 0 and target.yaw_sigma_rad > 0
     assert (target.track_id, target.track_event) == (1, "acquired")
     sightings = tracker.sightings
-    assert isinstance(sightings, schema.Sightings) and sightings.seq == 3
+    assert isinstance(sightings, schema.Sightings) and sightings.seq == seq
     assert sum(s.is_leader for s in sightings.objects) == 1
     assert {s.label for s in sightings.objects} <= {"duckiebot", "duckie"}
     # Both round-trip through the schema, as they go onto the bus.
@@ -210,11 +240,13 @@ def test_a_leader_cut_by_the_images_side_is_tracked_but_not_measured():
     args = build_parser().parse_args(["dolo"])
     group = params.load_params(DEFAULTS)
     group["dolo"]["edge_margin_px"] = 2
-    cut = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
+    cutter = make_estimator("dolo", group, args)
+    cut = [cutter.estimate(bgr, camera_of(entry), k / 30) for k in range(int(CONFIRM))][-1]
     assert not cut.found and cut.track_event == "acquired"
     assert any(s.is_leader and s.box.x1 >= 638 for s in cut.sightings), "still the leader in the sightings"
     group["dolo"]["edge_margin_px"] = -1
-    measured = make_estimator("dolo", group, args).estimate(bgr, camera_of(entry), 0.0)
+    measurer = make_estimator("dolo", group, args)
+    measured = [measurer.estimate(bgr, camera_of(entry), k / 30) for k in range(int(CONFIRM))][-1]
     assert measured.found
 
 
@@ -227,7 +259,7 @@ def test_a_robot_at_another_range_is_not_the_leader_even_where_the_prediction_po
     decisions = [assoc.update([parked], 9 / 30 + k / 30) for k in range(1, 45)]
     assert all(d.index is None for d in decisions)
     # The leader back at its range is taken again.
-    back = assoc.update([parked, robot(0.5 * math.cos(-0.7), 0.5 * math.sin(-0.7))], 2.0)
+    back = seen_for_a_lock(assoc, [parked, robot(0.5 * math.cos(-0.7), 0.5 * math.sin(-0.7))], 2.0)
     assert back.index == 1
 
 
@@ -243,5 +275,5 @@ def test_a_weak_detection_continues_a_track_but_neither_refinds_it_nor_locks():
     assert all(d.index is None for d in later) and [d.event for d in later].count("lost") == 1
     assert LeaderAssociation().update([sign], 0.0).index is None  # no first lock on it either
     # The leader, seen clearly again at its range beside the sign, is found again.
-    back = assoc.update([sign, robot(0.55, 0.35)], 10 / 30 + 1.5)
+    back = seen_for_a_lock(assoc, [sign, robot(0.55, 0.35)], 10 / 30 + 1.5)
     assert back.index == 1 and back.event == "acquired"

@@ -21,6 +21,10 @@ and crisper. So the tracker locks on to one and keeps to it:
   regress_4way_adam the leader left the view in a left turn, and a traffic sign that DOLO scored
   0.4 to 0.6 "duckiebot", at the leader's range, took over the track; the follower stopped behind
   the sign for good while the leader, scored 0.99, drove on.
+- **Confirmation** (SORT's tentative tracks): a lock is only reported once the new track has been
+  continued by ``confirm_hits`` strong detections in all, none more than ``refind_after_s`` after the
+  last. On udem1 one frame's false "duckiebot" (0.68) 1 m ahead took the lost leader's place, and the
+  follower steered left at it off the road; a real robot coming into view scores high frame after frame.
 - **Acquisition.** Within ``memory_s`` of losing the track, only a candidate at the
   lost one's range (the range gate) is taken, the nearest in range: a parked robot
   that comes into view in the bend where the leader vanished is not the leader. With no recent track, the candidate
@@ -65,6 +69,7 @@ class AssociationParams:
     range_rate_mps: float = 0.35
     strong_score: float = 0.65  # a lock, or a track found again after refind_after_s unseen, needs this score
     refind_after_s: float = 0.1  # about 3 frames at 30 Hz
+    confirm_hits: int = 3  # strong detections of a new track, in a row (gaps up to refind_after_s), before its lock
     velocity_smoothing: float = 0.5  # new velocity = this * measured + (1 - this) * old
     max_speed_mps: float = 1.5  # a measured velocity above this is a mismatch, not motion: not learned
 
@@ -91,6 +96,8 @@ class _Track:
     box: np.ndarray
     histogram: Optional[np.ndarray]
     seen_at: float
+    first_seen: float = 0.0
+    hits: int = 1
 
     def predicted(self, stamp: float) -> np.ndarray:
         return self.xy + self.velocity * max(0.0, stamp - self.seen_at)
@@ -123,11 +130,12 @@ class LeaderAssociation:
     def __init__(self, params: AssociationParams = AssociationParams()):
         self.params = params
         self._track: Optional[_Track] = None
+        self._tentative: Optional[_Track] = None  # a new track, not yet confirmed (no lock reported)
         self._dropped: Optional[_Track] = None  # the last track, kept ``memory_s`` after it was lost
         self._next_id = 1
 
     def reset(self) -> None:
-        self._track, self._dropped = None, None
+        self._track, self._tentative, self._dropped = None, None, None
 
     @property
     def track_id(self) -> int:
@@ -136,7 +144,8 @@ class LeaderAssociation:
     def update(self, candidates: Sequence[Candidate], stamp: float) -> Decision:
         p = self.params
         track = self._track
-        if track is not None and stamp < track.seen_at:
+        latest = track or self._tentative
+        if latest is not None and stamp < latest.seen_at:
             self.reset()  # time went backwards: a new episode
             track = None
         if track is not None:
@@ -148,25 +157,45 @@ class LeaderAssociation:
                 return Decision(None, track.id, "")
             self._dropped, self._track = track, None
             return Decision(None, track.id, "lost")
-        index = self._acquire(candidates, stamp)
-        if index is None:
+        index = self._confirm(candidates, stamp)
+        if index is None or self._tentative is None or self._tentative.hits < max(1, p.confirm_hits):
             return Decision(None, 0, "")
-        chosen = candidates[index]
+        self._track, self._tentative = self._tentative, None
         dropped = self._dropped
-        recent = dropped is not None and stamp - dropped.seen_at <= p.memory_s
+        recent = dropped is not None and self._track.first_seen - dropped.seen_at <= p.memory_s
         event = "switched" if dropped is not None and not recent else "acquired"
-        self._track = _Track(self._next_id, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
-                             np.asarray(chosen.box, float).copy(), chosen.histogram, stamp)
+        self._track.id = self._next_id
         self._next_id += 1
         self._dropped = None
         return Decision(index, self._track.id, event)
 
-    def _follow(self, track: _Track, candidates: Sequence[Candidate], stamp: float) -> Optional[int]:
+    def _confirm(self, candidates: Sequence[Candidate], stamp: float) -> Optional[int]:
+        """Continue the tentative track with a strong detection, or start one; the candidate taken."""
+        p = self.params
+        tentative = self._tentative
+        if tentative is not None and stamp - tentative.seen_at > p.refind_after_s:
+            tentative = self._tentative = None  # not seen again in time: one frame's mistake
+        if tentative is not None:
+            index = self._follow(tentative, candidates, stamp, min_score=p.strong_score)
+            if index is not None:
+                self._learn(tentative, candidates[index], stamp)
+                tentative.hits += 1
+            return index
+        index = self._acquire(candidates, stamp)
+        if index is not None:
+            chosen = candidates[index]
+            self._tentative = _Track(0, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
+                                     np.asarray(chosen.box, float).copy(), chosen.histogram, stamp, first_seen=stamp)
+        return index
+
+    def _follow(self, track: _Track, candidates: Sequence[Candidate], stamp: float,
+                min_score: Optional[float] = None) -> Optional[int]:
         p = self.params
         predicted = track.predicted(stamp)
         unseen = max(0.0, stamp - track.seen_at)
         gate = p.gate_m + p.gate_speed_mps * unseen
-        min_score = p.strong_score if unseen > p.refind_after_s else -math.inf
+        if min_score is None:
+            min_score = p.strong_score if unseen > p.refind_after_s else -math.inf
         best, best_cost = None, math.inf
         for i, c in enumerate(candidates):
             offset = float(np.linalg.norm(np.asarray(c.ground_xy) - predicted))

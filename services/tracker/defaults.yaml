@@ -94,6 +94,8 @@ dolo:
                             # (the sign DOLO took for the leader: 0.43 median, 0.63 at most; a whole robot
                             # in tests/data scores 0.68, the leader 0.96 median, p10 0.75);
     refind_after_s: 0.1     # a track seen within it goes on with any duckiebot above leader_min_score
+    confirm_hits: 3         # a new track is a lock only after this many strong detections in a row (gaps up
+                            # to refind_after_s): one frame's false robot does not take the lost leader's place
     velocity_smoothing: 0.5
     max_speed_mps: 1.5
   # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
