@@ -97,6 +97,32 @@ def test_a_leader_turning_ahead_does_not_make_the_approach_crawl():
     assert cmd.linear_mps < p.p.speed.approach_min_mps
 
 
+def _following_a_leader_turning_beyond_a_line(*sets: str) -> list[float]:
+    """FOLLOWING, a stop line in view but not yet near (0.77 m from the axle), the leader turning 80 degrees
+    right through the intersection beyond it: its straight-line gap closes at 0.1 m/s from 0.50 m."""
+    p = planner(*sets)
+    for seq in range(40):
+        p.step(_lane(seq, 0.0, 0.0), _target(seq, 0.50))
+    speeds = []
+    for seq in range(40, 70):
+        gap = 0.50 - 0.1 * (seq - 40) / 30
+        target = [("aruco", schema.Target(seq=seq, stamp=seq / 30.0, tracker="aruco", found=True, distance_m=gap,
+                                          yaw_rad=-1.4, bearing_rad=-0.3, confidence=0.9))]
+        cmd, _ = p.step(_lane(seq, 0.0, 0.0, stop=0.70), target)
+        assert p.fsm.state == sm.FOLLOWING
+        speeds.append(cmd.linear_mps)
+    return speeds
+
+
+def test_a_leader_turning_beyond_the_line_ahead_does_not_stop_the_follower_short_of_it():
+    # regress_4way_adam seed 0 with DOLO, which sees the turning leader side on: the follower braked to a
+    # stop short of its line and fell behind the band through the turn that followed.
+    rolling = _following_a_leader_turning_beyond_a_line()
+    assert min(rolling[10:]) >= planner().p.speed.approach_min_mps - 1e-9
+    braking = _following_a_leader_turning_beyond_a_line("gap.roll_behind_turning_leader=false")
+    assert braking[-1] < 0.5 * planner().p.speed.approach_min_mps
+
+
 def test_the_approach_steers_back_onto_the_remembered_lane_when_estimates_go_wrong():
     p = planner("trail.enabled=false")  # no leader's trail to steer by either: the lane or the grid
     _approaching(p, 0.45)

@@ -37,15 +37,17 @@ class CommandLaw:
 
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
                 path: Optional[PurePursuit], last_omega: float, searching: bool = False,
-                gap_in_bend: Optional[tuple[float, float]] = None) -> tuple[float, float]:
+                gap_in_bend: Optional[tuple[float, float]] = None,
+                leader_crossing: bool = False) -> tuple[float, float]:
         """``searching``: the leader, seen before, is out of view: in the lane no faster than ``leader.search_mps``
         (an approach and an intersection path keep their own caps: they end at a line or a tile's edge).
         ``gap_in_bend``: (the gap along the leader's trail, its speed over the ground) for the gap controller,
-        instead of the straight line and our speed plus its rate (None: those)."""
+        instead of the straight line and our speed plus its rate (None: those). ``leader_crossing``: the
+        leader is turning through the intersection ahead (FOLLOWING keeps rolling as APPROACHING does)."""
         if state in (sm.STOPPED, sm.WAITING_AT_STOP_LINE):
             self.speed.reset()
             return 0.0, 0.0
-        v_target = self._target_speed(state, leader, gap_in_bend)
+        v_target = self._target_speed(state, leader, gap_in_bend, leader_crossing)
         if searching and state == sm.MOVING_IN_LANE:
             v_target = min(v_target, self.p.leader.search_mps)
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)
@@ -70,7 +72,8 @@ class CommandLaw:
             omega = last_omega * HOLD_DECAY
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
 
-    def _target_speed(self, state: str, leader: Optional[Leader], gap_in_bend: Optional[tuple[float, float]]) -> float:
+    def _target_speed(self, state: str, leader: Optional[Leader], gap_in_bend: Optional[tuple[float, float]],
+                      leader_crossing: bool = False) -> float:
         sp = self.p.speed
         if leader is not None and gap_in_bend is not None:
             gap_m, leader_speed = gap_in_bend
@@ -81,11 +84,12 @@ class CommandLaw:
             v_target = sp.cruise_mps
         if state == sm.MOVING_IN_LANE:
             v_target = min(v_target, sp.cruise_mps) if leader is None else v_target
+        rolling = state == sm.APPROACHING_INTERSECTION or (state == sm.FOLLOWING and leader_crossing)
+        if rolling and leader is not None and leader.distance_m >= self.p.gap.target_m - self.p.gap.band_m:
+            # A leader turning in the intersection ahead brings its marker closer in a straight line,
+            # which reads as a leader slowing down; unless the gap is short, keep rolling to the line.
+            v_target = max(v_target, sp.approach_min_mps)
         if state == sm.APPROACHING_INTERSECTION:
-            if leader is not None and leader.distance_m >= self.p.gap.target_m - self.p.gap.band_m:
-                # A leader turning in the intersection ahead brings its marker closer in a straight line,
-                # which reads as a leader slowing down; unless the gap is short, keep rolling to the line.
-                v_target = max(v_target, sp.approach_min_mps)
             v_target = min(v_target, sp.approach_mps)
         if state in sm.MANOEUVRES:
             v_target = min(v_target, sp.turn_mps)

@@ -148,7 +148,8 @@ class Planner:
 
         v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.crossing.path, self._last_cmd[1],
                                     searching=self.leader_watch.searching(self.leader, now),
-                                    gap_in_bend=self._gap_in_bend(now, pose))
+                                    gap_in_bend=self._gap_in_bend(now, pose),
+                                    leader_crossing=self._leader_crossing(now))
         self._last_cmd = (v, omega)
         self.obstacles.drive(v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
@@ -204,6 +205,15 @@ class Planner:
             return None
         gap_m, fix_t = along
         return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
+
+    def _leader_crossing(self, now: float) -> bool:
+        """FOLLOWING at an intersection (a stop line in view within ``BEND_NO_LINE_S``, or one confirmed
+        ahead) with the leader turned ``trail.bend_min_deg`` or more: it is turning through it."""
+        leader = self.leader
+        at_intersection = ((self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
+                           or self.stop_line_remaining() is not None)
+        return (self.p.gap.roll_behind_turning_leader and leader is not None and self.fsm.state == sm.FOLLOWING
+                and at_intersection and abs(leader.yaw_rad) >= math.radians(self.p.trail.bend_min_deg))
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""

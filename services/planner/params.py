@@ -73,6 +73,7 @@ class Gap(_Group):
     resume_m: float
     too_close_fresh_s: float
     along_trail_in_bends: bool
+    roll_behind_turning_leader: bool
 
 
 class Leader(_Group):
