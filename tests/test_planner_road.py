@@ -29,11 +29,40 @@ def test_wrap_quarter_folds_directions_a_quarter_turn_apart_together():
 def test_the_grid_averages_noisy_road_directions_and_snaps_any_heading_to_a_road():
     grid = RoadGrid()
     for k in range(200):  # roads seen in all four directions, noisy, about a grid turned by 0.05 rad
-        grid.fold_in(0.05 + (k % 4) * math.pi / 2 + 0.02 * (-1) ** k, weight=0.2)
+        assert grid.fold_in(0.05 + (k % 4) * math.pi / 2 + 0.02 * (-1) ** k, math.radians(4) ** 2, 3.0)
     assert grid.angle == pytest.approx(0.05, abs=0.01)
     assert grid.road(0.3) == pytest.approx(0.05, abs=0.01)  # within 45 degrees of a road: that road
     assert grid.road(-1.4) == pytest.approx(0.05 - math.pi / 2, abs=0.01)
     assert grid.road(3.0) == pytest.approx(0.05 + math.pi, abs=0.01)
+
+
+def test_the_grid_leaves_out_a_curves_road_and_follows_the_odometrys_drift_after_a_turn():
+    measured, gate = math.radians(4) ** 2, 3.0
+    grid = RoadGrid(variance=math.radians(5) ** 2)
+    for _ in range(40):
+        assert grid.fold_in(0.0, measured, gate)
+    # A curve tile's road, 20 degrees off the grid, given by good estimates while we stand in the bend:
+    # not along the grid, left out (the old fixed-weight average was 19 degrees off after 20 frames).
+    assert not any(grid.fold_in(math.radians(20), measured, gate) for _ in range(30))
+    assert grid.angle == pytest.approx(0.0, abs=1e-9)
+    # Round a quarter turn the odometry's heading drifts: the same filter now takes a road 6 degrees off.
+    grid.predict(math.pi / 2, 0.6, drift_per_rad=0.05, drift_var_per_m=math.radians(1) ** 2)
+    for _ in range(30):
+        assert grid.fold_in(math.pi / 2 + math.radians(6), measured, gate)
+    assert grid.angle == pytest.approx(math.radians(6), abs=math.radians(1))
+
+
+def test_standing_in_a_bend_with_good_estimates_leaves_the_grid_and_its_lane_centre_alone():
+    p = planner()
+    lanes = p.lanes
+    for k in range(40):  # straight road along +x
+        lanes.fold_in(_lane(k, 0.0, 0.0), Pose(0.01 * k, 0.0, 0.0), 0.01 * k, 0.0, along_grid=True)
+    centre = lanes.grid.centre
+    # Stopped in a bend, turned 20 degrees from the grid, aligned with the curve's road.
+    for k in range(40, 80):
+        lanes.fold_in(_lane(k, -0.03, 0.0), Pose(0.5, -0.05, math.radians(-20)), 0.4, 0.0, along_grid=True)
+    assert lanes.grid.angle == pytest.approx(0.0, abs=math.radians(0.5))
+    assert lanes.grid.centre == centre
 
 
 def test_offset_from_the_remembered_lane_centre_and_its_memory():

@@ -101,7 +101,15 @@ intersection:
 road:
   # The roads' grid in the odometry frame (road.RoadGrid): an intersection path is laid along it.
   use_grid: true              # false: along our heading minus the lane estimate's heading at the line
-  weight: 0.2                # per good lane estimate (settles in about 15 frames of straight road)
+  # A Kalman filter on the grid's angle (road.RoadGrid): a good estimate's road direction has this 1-sigma
+  # error; the odometry's heading drifts by drift_per_rad of what we turn and drift_deg_per_sqrt_m with
+  # distance; an estimate beyond gate_sigmas is not along the grid (a curve's road). Measured offline on
+  # the dolo6 and paper6 recordings: grid error median 1.7 -> 1.0 deg, p95 15-22 -> 5-6 deg.
+  heading_sigma_deg: 4.0
+  drift_per_rad: 0.05
+  drift_deg_per_sqrt_m: 1.0
+  gate_sigmas: 3.0
+  start_sigma_deg: 5.0        # the grid at the start (0: along our first heading), 1 sigma
   min_confidence: 0.6         # lane estimates folded in: status ok, this confident ...
   max_heading_rad: 0.35       # ... heading error below this ...
   max_turn_radps: 0.5         # ... while we are not turning (bends are not along the grid) ...

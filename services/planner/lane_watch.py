@@ -14,8 +14,10 @@ from shared import schema
 class LaneWatch:
     def __init__(self, p: Road):
         self.p = p
-        self.grid = RoadGrid()  # the roads' directions in the odometry frame, from good lane estimates
+        # The roads' directions in the odometry frame, from good lane estimates.
+        self.grid = RoadGrid(variance=math.radians(p.start_sigma_deg) ** 2)
         self.invalid_since: Optional[float] = None  # frame time the lane estimate went missing
+        self._last_motion: Optional[tuple[float, float]] = None  # (heading, odometry distance) last frame
 
     def note(self, guided: bool, now: float) -> None:
         """Start or stop the lane-lost clock. ``guided``: a valid lane estimate, or something that steers
@@ -37,13 +39,19 @@ class LaneWatch:
         and on weak estimates, the lane is not along the grid.
         """
         p = self.p
+        if self._last_motion is not None:
+            turned = abs(math.remainder(pose.theta - self._last_motion[0], math.tau))
+            self.grid.predict(turned, distance - self._last_motion[1], p.drift_per_rad,
+                              math.radians(p.drift_deg_per_sqrt_m) ** 2)
+        self._last_motion = (pose.theta, distance)
         good = (lane.valid and lane.status == "ok" and lane.confidence >= p.min_confidence
                 and abs(lane.heading_rad) < p.max_heading_rad and abs(turning_radps) < p.max_turn_radps
                 and (lane.stop_line_distance_m is None or lane.stop_line_distance_m > p.min_stop_line_m))
         if not good or not along_grid:
             return
         road_theta = pose.theta - lane.heading_rad
-        self.grid.fold_in(road_theta, p.weight)
+        if not self.grid.fold_in(road_theta, math.radians(p.heading_sigma_deg) ** 2, p.gate_sigmas):
+            return  # not along the grid: nor is its lane centre a point on a grid road
         road = self.grid.road(road_theta)
         d = lane.lateral_offset_m  # the lane centre is d to our right
         self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance, road)

@@ -125,7 +125,11 @@ class Intersection(_Group):
 
 class Road(_Group):
     use_grid: bool
-    weight: float
+    heading_sigma_deg: float
+    drift_per_rad: float
+    drift_deg_per_sqrt_m: float
+    gate_sigmas: float
+    start_sigma_deg: float
     min_confidence: float
     max_heading_rad: float
     max_turn_radps: float
