@@ -16,6 +16,7 @@ COMMANDS = {
     "compose": ("tools.compose", "generate or check compose.yaml from the process table"),
     "keys": ("tools.keys_doc", "print the key registry as a table"),
     "graph": ("tools.graph", "print the dataflow the process table declares, or check a running pipeline against it"),
+    "replan": ("tools.eval.replan", "run the planner again over a recorded episode, frame by frame, off the bus"),
     "eval": ("tools.eval.cli", "run a suite of episodes, recorded and scored from ground truth; report, compare"),
     "dolo": ("dolo.cli", "DOLO: dataset, train, export, eval, detect, table3"),
 }
