@@ -146,9 +146,10 @@ def _following_a_leader_turning_beyond_a_line(*sets: str) -> list[float]:
 def test_a_leader_turning_beyond_the_line_ahead_does_not_stop_the_follower_short_of_it():
     # regress_4way_adam seed 0 with DOLO, which sees the turning leader side on: the follower braked to a
     # stop short of its line and fell behind the band through the turn that followed.
-    rolling = _following_a_leader_turning_beyond_a_line()
+    # (Off by default, services/planner/defaults.yaml says why; this is the option at work.)
+    rolling = _following_a_leader_turning_beyond_a_line("gap.roll_behind_turning_leader=true")
     assert min(rolling[10:]) >= planner().p.speed.approach_min_mps - 1e-9
-    braking = _following_a_leader_turning_beyond_a_line("gap.roll_behind_turning_leader=false")
+    braking = _following_a_leader_turning_beyond_a_line()
     assert braking[-1] < 0.5 * planner().p.speed.approach_min_mps
 
 

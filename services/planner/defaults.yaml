@@ -48,12 +48,15 @@ gap:
   # rate answers a braking leader sooner. "Too close" is always the straight line.
   along_trail_in_bends: true
   # At an intersection (a stop line in view within the last second) a leader turned trail.bend_min_deg or
-  # more is crossing it: its straight-line gap closes as it turns, which reads as a leader braking. In
-  # FOLLOWING, as already in APPROACHING_INTERSECTION, keep rolling at speed.approach_min_mps then unless
-  # the gap is below the band. DOLO sees the turning leader side on (ArUco loses its marker): the follower
-  # braked to a stop short of its line, and fell 10-15 cm behind the band through the turn that followed
-  # (regress_4way_adam seed 0: 24 % of the episode above the band, against 1 % with ArUco).
-  roll_behind_turning_leader: true
+  # more is crossing it: its straight-line gap closes as it turns, which reads as a leader braking. On,
+  # FOLLOWING keeps rolling at speed.approach_min_mps then, as APPROACHING_INTERSECTION does, unless the
+  # gap is below the band. DOLO sees the turning leader side on (ArUco loses its marker): the follower
+  # braked to a stop short of its line and fell 10-15 cm behind the band through the turn after
+  # (regress_4way_adam seed 0: 24 % of the episode above the band, against 1 % with ArUco). Off by
+  # default: measured on (dolo6 at b14e984) it gave regress_4way_adam seed 1 88 % in band against 83 %
+  # off, but seed 0 came up close behind the turning leader, whose yaw DOLO reads badly side on at that
+  # range; the RIGHT was read as STRAIGHT and the follower left the road (2 of 6 turns; off: 6 of 6).
+  roll_behind_turning_leader: false
 
 leader:
   unseen_s: 0.6               # FOLLOWING -> MOVING_IN_LANE after this long without the leader
