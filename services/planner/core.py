@@ -207,8 +207,9 @@ class Planner:
         return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
 
     def _leader_crossing(self, now: float) -> bool:
-        """With ``gap.roll_behind_turning_leader`` (off by default): FOLLOWING at an intersection (a stop line in view within ``BEND_NO_LINE_S``, or one confirmed
-        ahead) with the leader turned ``trail.bend_min_deg`` or more: it is turning through it."""
+        """With ``gap.roll_behind_turning_leader`` (off by default): FOLLOWING at an intersection (a stop
+        line in view within ``BEND_NO_LINE_S``, or one confirmed ahead) with the leader turned
+        ``trail.bend_min_deg`` or more: it is turning through it."""
         leader = self.leader
         at_intersection = ((self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
                            or self.stop_line_remaining() is not None)
