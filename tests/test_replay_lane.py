@@ -71,7 +71,7 @@ def test_replayed_frames_give_the_recorded_lane_estimates(router, spawn, tmp_pat
                 while got is not None:
                     answered.add(got.msg.seq)
                     got = lanes.take() if got.msg.seq != sent else None
-        time.sleep(0.3)  # the last estimate reaches the recorder too
+        time.sleep(1.0)  # the last estimate reaches the recorder too (0.3 s was short on a loaded box)
     _stop_recorder(recorder)
     lane.stop()
     recorded = _estimates(episode)
