@@ -196,9 +196,7 @@ class Planner:
         view and its RIGHT was never seen."""
         leader = self.leader
         if (not self.p.gap.along_trail_in_bends or leader is None or self.fsm.state not in IN_LANE_BENDS
-                or abs(leader.yaw_rad) < math.radians(self.p.trail.bend_min_deg)
-                or (self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
-                or self.stop_line_remaining() is not None):
+                or abs(leader.yaw_rad) < math.radians(self.p.trail.bend_min_deg) or self._at_intersection(now)):
             return None
         along, speed = self.trail.gap_along(pose), self.trail.leader_speed(leader.seen_at)
         if along is None or speed is None:
@@ -211,10 +209,13 @@ class Planner:
         line in view within ``BEND_NO_LINE_S``, or one confirmed ahead) with the leader turned
         ``trail.bend_min_deg`` or more: it is turning through it."""
         leader = self.leader
-        at_intersection = ((self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
-                           or self.stop_line_remaining() is not None)
         return (self.p.gap.roll_behind_turning_leader and leader is not None and self.fsm.state == sm.FOLLOWING
-                and at_intersection and abs(leader.yaw_rad) >= math.radians(self.p.trail.bend_min_deg))
+                and self._at_intersection(now) and abs(leader.yaw_rad) >= math.radians(self.p.trail.bend_min_deg))
+
+    def _at_intersection(self, now: float) -> bool:
+        """A stop line in view within ``BEND_NO_LINE_S``, or one confirmed ahead: not a lane's bend."""
+        return ((self._red_line_seen_at is not None and now - self._red_line_seen_at < BEND_NO_LINE_S)
+                or self.stop_line_remaining() is not None)
 
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""

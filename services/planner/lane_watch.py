@@ -9,6 +9,7 @@ from services.planner.odometry import Pose
 from services.planner.params import Road
 from services.planner.road import RoadGrid
 from shared import schema
+from shared.geometry import wrap_angle
 
 
 class LaneWatch:
@@ -40,7 +41,7 @@ class LaneWatch:
         """
         p = self.p
         if self._last_motion is not None:
-            turned = abs(math.remainder(pose.theta - self._last_motion[0], math.tau))
+            turned = abs(wrap_angle(pose.theta - self._last_motion[0]))
             self.grid.predict(turned, distance - self._last_motion[1], p.drift_per_rad,
                               math.radians(p.drift_deg_per_sqrt_m) ** 2)
         self._last_motion = (pose.theta, distance)

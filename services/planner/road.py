@@ -10,6 +10,8 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
+from shared.geometry import wrap_angle
+
 QUARTER = math.pi / 2
 
 
@@ -64,6 +66,6 @@ class RoadGrid:
         if self.centre is None or now_distance - self.centre[2] > memory_m:
             return None
         cx, cy, _, centre_road = self.centre
-        if abs(math.remainder(road - centre_road, math.tau)) >= QUARTER / 2:
+        if abs(wrap_angle(road - centre_road)) >= QUARTER / 2:
             return None
         return -(x - cx) * math.sin(road) + (y - cy) * math.cos(road)

@@ -158,7 +158,7 @@ class LeaderAssociation:
             self._dropped, self._track = track, None
             return Decision(None, track.id, "lost")
         index = self._confirm(candidates, stamp)
-        if index is None or self._tentative is None or self._tentative.hits < max(1, p.confirm_hits):
+        if index is None or self._tentative.hits < max(1, p.confirm_hits):  # an index comes with a tentative
             return Decision(None, 0, "")
         self._track, self._tentative = self._tentative, None
         dropped = self._dropped
