@@ -446,24 +446,33 @@ class Node:
 
 
 def serve_camera(node: Node, on_info: Callable[[schema.CameraInfo], None],
-                 on_image: Callable[[schema.Image], schema.Message], out: "TypedPublisher") -> None:
+                 on_image: Callable[[schema.Image], schema.Message], out: "TypedPublisher",
+                 also: Optional[dict[keys.Topic, Callable[[schema.Message], None]]] = None) -> None:
     """The loop of every camera consumer: each frame in (latest only), one message out.
 
     CameraInfo already waiting when a frame comes is applied first, so a frame
-    never runs ahead of its camera model. A fault in ``on_image`` is logged
-    (once per kind) and that frame gets no answer; the loop keeps going.
+    never runs ahead of its camera model; so is whatever came on the topics of
+    ``also`` (each to its callback: the DOLO tracker hears our commands). A fault
+    in ``on_image`` is logged (once per kind) and that frame gets no answer; the
+    loop keeps going.
     """
     infos = node.subscribe(keys.CAMERA_INFO)
     node.subscribe(keys.CAMERA_IMAGE)
+    others = {topic: (node.subscribe(topic), callback) for topic, callback in (also or {}).items()}
     faults: set[str] = set()
     for event in node.events(timeout=0.5):
         if event is None:
             continue
         if event.topic is keys.CAMERA_INFO:
             on_info(event.msg)
+        elif event.topic in others:
+            others[event.topic][1](event.msg)
         elif event.topic is keys.CAMERA_IMAGE:
             while infos.pending():
                 on_info(infos.take().msg)
+            for sub, callback in others.values():
+                while sub.pending():
+                    callback(sub.take().msg)
             try:
                 result = on_image(event.msg)
             except Exception as err:  # an algorithm bug must not take the service down

@@ -44,6 +44,22 @@ class LeaderBody:
     marker_height_m: float = 0.07  # the marker's centre above the floor
 
 
+@dataclass(frozen=True)
+class RobotResponse:
+    """How the follower answers a command, for every service that dead-reckons our own motion.
+
+    Measured on the sim's DB18 model (services/sim/kinematics.py): a command acts after a dead time
+    (the simulator's delay), then the forward speed and the yaw rate settle with first-order lags.
+    The planner's odometry and the DOLO tracker's ego-motion integrate the same response, so they
+    cannot disagree about where we went. All zero: a command is taken as done at once.
+    """
+
+    delay_s: float = 0.15
+    tau_v_s: float = 0.20
+    tau_w_s: float = 0.25
+
+
 LEADER_MARKER = MarkerSpec()
 LEADER_BODY = LeaderBody()
 FOLLOW_GAP = GapSpec()
+FOLLOWER_RESPONSE = RobotResponse()

@@ -18,10 +18,10 @@ import random
 from dataclasses import dataclass, field
 from typing import Optional
 
-from services.planner.odometry import Actuator, Odometry, Pose
 from services.planner.turns import LEFT, STRAIGHT
 from shared import schema
 from shared.geometry import wrap_angle
+from shared.odometry import Actuator, Odometry, Pose
 
 TILE = 0.585
 LANE_OFFSET = 0.117

@@ -174,9 +174,9 @@ def test_the_corridor_bends_with_our_own_curvature():
 
 
 def test_where_the_leaders_trail_runs_past_an_object_the_trail_is_the_corridor():
-    from services.planner.odometry import Pose
     from services.planner.params import load
     from services.planner.trail import _Point
+    from shared.odometry import Pose
 
     watch = ObstacleWatch(load(sets=["obstacles.enabled=true"]).obstacles)
     here = Pose(1.0, 2.0, math.pi / 2)  # the trail is in the odometry frame: seen from here, x ahead is +y there

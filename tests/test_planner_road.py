@@ -9,9 +9,9 @@ import pytest
 from services.planner import params as planner_params
 from services.planner import state_machine as sm
 from services.planner.core import Planner
-from services.planner.odometry import Pose
 from services.planner.road import RoadGrid, wrap_quarter
 from shared import schema
+from shared.odometry import Pose
 from tests.planner_scenario import CAMERA_FORWARD
 
 

@@ -304,7 +304,7 @@ def test_at_the_line_with_no_sign_of_the_leaders_manoeuvre_it_waits_and_goes_the
     assert rig.p.fsm.state == sm.WAITING_AT_STOP_LINE and rig.cmd.linear_mps == 0.0
     assert rig.p.queue.items() == [] and rig.p.defaults_used == 0
     # Back in view just past the line, heading off to the left: samples from its own pose through the detector.
-    from services.planner.odometry import Pose
+    from shared.odometry import Pose
 
     pose = rig.p.odom.pose
     for k in range(12):

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from services.planner.odometry import Actuator, Odometry, Pose
 from services.planner.trail import LeaderTrail
+from shared.odometry import Actuator, Odometry, Pose
 
 
 def test_actuator_has_dead_time_then_lag():

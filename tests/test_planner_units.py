@@ -8,11 +8,11 @@ import pytest
 
 from services.planner.control import PID, GapController, LaneController, RateLimiter
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
-from services.planner.odometry import Odometry, Pose
 from services.planner.trackers import KF1D, Policy, TrackerPolicy
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, intersection_curve, plan_through
 from shared import schema
 from shared.geometry import wrap_angle
+from shared.odometry import Odometry, Pose
 
 DT = 1.0 / 30.0
 TILE, C = 0.585, 0.117

@@ -68,10 +68,10 @@ def robot(x: float, y: float, hist=None, score: float = 0.95) -> Candidate:
 CONFIRM = AssociationParams().confirm_hits
 
 
-def seen_for_a_lock(assoc: LeaderAssociation, candidates: list[Candidate], t: float):
-    """The same candidates in as many frames as a lock takes (1/30 s apart, the last at ``t``): the last
-    frame's decision."""
-    decisions = [assoc.update(candidates, t - (CONFIRM - 1 - k) / 30) for k in range(int(CONFIRM))]
+def seen_for_a_lock(assoc: LeaderAssociation, candidates: list[Candidate], t: float, motion=None):
+    """The same candidates in as many frames as a lock takes (1/30 s apart, the last at ``t``, each with
+    our ``motion``): the last frame's decision."""
+    decisions = [assoc.update(candidates, t - (CONFIRM - 1 - k) / 30, motion) for k in range(int(CONFIRM))]
     assert all(d.index is None for d in decisions[:-1]), "a lock before it was confirmed"
     return decisions[-1]
 

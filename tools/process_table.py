@@ -58,7 +58,8 @@ PROCESSES: tuple[Process, ...] = (
     # slow the lockstep sim. `up --services sim,lane,aruco,dolo,planner` runs both.
     Process("dolo", "services.tracker", args=("dolo",), in_default=False,
             doc="leader and obstacles from the DOLO detector (ONNX); the leader by association",
-            node="tracker/dolo", publishes=("tracker.target", "tracker.objects"), subscribes=CAMERA),
+            # planner.cmd: our own motion, for the association's prediction (services/tracker/ego_motion.py).
+            node="tracker/dolo", publishes=("tracker.target", "tracker.objects"), subscribes=(*CAMERA, "planner.cmd")),
     # camera.info: the camera's forward offset, which CameraInfo carries; tracker.objects: obstacles ahead.
     Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns",
             publishes=("planner.cmd", "planner.state"),

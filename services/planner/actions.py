@@ -14,11 +14,11 @@ from services.planner import state_machine as sm
 from services.planner.command import CommandLaw
 from services.planner.lane_watch import LaneWatch
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
-from services.planner.odometry import Odometry, Pose
 from services.planner.params import PlannerParams
 from services.planner.stop_line import StopLineCountdown
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, plan_through
 from shared import schema
+from shared.odometry import Odometry, Pose
 
 ACTION_STATE = {LEFT: sm.TURNING_LEFT, RIGHT: sm.TURNING_RIGHT, STRAIGHT: sm.GOING_STRAIGHT}
 STATE_ACTION = {state: action for action, state in ACTION_STATE.items()}

@@ -15,13 +15,13 @@ from typing import Optional
 from services.planner import state_machine as sm
 from services.planner.control import GapController, LaneController, RateLimiter, clamp
 from services.planner.lane_watch import LaneWatch
-from services.planner.odometry import Odometry, Pose
 from services.planner.params import PlannerParams
 from services.planner.trackers import Leader
 from services.planner.trail import LeaderTrail
 from services.planner.turns import PurePursuit
 from shared import schema
 from shared.geometry import wrap_angle
+from shared.odometry import Odometry, Pose
 
 HOLD_DECAY = 0.8  # per frame without a lane estimate, of the last yaw rate held (a dashed line's gap)
 

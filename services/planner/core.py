@@ -31,12 +31,12 @@ from services.planner.lane_watch import LaneWatch
 from services.planner.leader_watch import LeaderWatch
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
 from services.planner.obstacle_watch import ObstacleChecks
-from services.planner.odometry import Actuator, Odometry, Pose
 from services.planner.params import PlannerParams
 from services.planner.stop_line import StopLineCountdown
 from services.planner.trackers import Leader, Noise, Policy, TrackerPolicy
 from services.planner.trail import LeaderTrail
 from shared import schema
+from shared.odometry import Actuator, Odometry, Pose
 
 # Transitions one step may chain, bounded: STOPPED -> MOVING_IN_LANE -> APPROACHING_INTERSECTION ->
 # WAITING_AT_STOP_LINE -> TURNING_* is the longest (all clear again, at the line, its action known).

@@ -138,12 +138,9 @@ node:
   lockstep_sync_wait_s: 0.5
   state_hz: 1.0               # PlannerState is published on change and at this rate
 
-robot:
-  # The robot's response to a command, for dead reckoning (measured on the sim's DB18 model:
-  # services/sim/kinematics.py). All zero: the command is taken as done at once.
-  delay_s: 0.15               # dead time before a command acts
-  tau_v_s: 0.20               # first-order lag of the forward speed
-  tau_w_s: 0.25               # ... and of the yaw rate
+# robot: the robot's response to a command, for dead reckoning (delay_s, tau_v_s, tau_w_s), is
+# filled in from shared/contract.py's FOLLOWER_RESPONSE, which the DOLO tracker's ego-motion uses
+# too (override with --set robot.delay_s=...).
 
 trail:
   enabled: true               # steer along the leader's trail where it reaches far enough ahead

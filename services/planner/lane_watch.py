@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 from typing import Optional
 
-from services.planner.odometry import Pose
 from services.planner.params import Road
 from services.planner.road import RoadGrid
 from shared import schema
 from shared.geometry import wrap_angle
+from shared.odometry import Pose
 
 
 class LaneWatch:

@@ -28,9 +28,9 @@ import statistics
 from dataclasses import dataclass
 from typing import Optional
 
-from services.planner.odometry import Pose
 from services.planner.turns import LEFT, RIGHT, STRAIGHT
 from shared.geometry import wrap_angle
+from shared.odometry import Pose
 
 
 class ActionQueue:

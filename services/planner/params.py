@@ -4,7 +4,8 @@ A struct per YAML group, a field per key: a key the structs do not name, a
 missing one or a value of the wrong type is an error naming the key, at start.
 The gap the follower keeps is shared with the sim's score, so it lives in
 shared/contract.py and is filled in here, under ``gap``, before overrides
-apply (``--set gap.target_m=0.5`` still works for an experiment).
+apply (``--set gap.target_m=0.5`` still works for an experiment); so is the robot's
+response to a command (``robot``), which the DOLO tracker's ego-motion integrates too.
 """
 
 from __future__ import annotations
@@ -14,11 +15,15 @@ from typing import Iterable, Literal, Optional
 
 import msgspec
 
-from shared.contract import FOLLOW_GAP
+from shared.contract import FOLLOW_GAP, FOLLOWER_RESPONSE
 from shared.params import convert_params, load_params
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
-FROM_CONTRACT = {"gap": {"target_m": FOLLOW_GAP.target_m, "band_m": FOLLOW_GAP.band_m}}
+FROM_CONTRACT = {
+    "gap": {"target_m": FOLLOW_GAP.target_m, "band_m": FOLLOW_GAP.band_m},
+    "robot": {"delay_s": FOLLOWER_RESPONSE.delay_s, "tau_v_s": FOLLOWER_RESPONSE.tau_v_s,
+              "tau_w_s": FOLLOWER_RESPONSE.tau_w_s},
+}
 
 Action = Literal["LEFT", "RIGHT", "STRAIGHT"]
 

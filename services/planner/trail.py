@@ -15,8 +15,8 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from services.planner.odometry import Pose
 from shared.geometry import wrap_angle
+from shared.odometry import Pose
 
 
 @dataclass

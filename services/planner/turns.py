@@ -19,7 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from services.planner.odometry import Pose
+from shared.odometry import Pose
 
 LEFT, RIGHT, STRAIGHT = "LEFT", "RIGHT", "STRAIGHT"
 ACTIONS = (LEFT, RIGHT, STRAIGHT)

@@ -127,7 +127,8 @@ class ArucoEstimator:
 
     # pose
 
-    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0) -> Estimate:
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0, motion=None) -> Estimate:
+        # ``motion`` is not used: one marker, measured afresh each frame, needs no prediction.
         if self._track is not None and not (0.0 <= stamp - self._track.stamp <= self.continuity_s):
             self._track = None  # too old, or time went backwards (a new episode)
         gray = bgr if bgr.ndim == 2 else cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)

@@ -8,6 +8,12 @@ and crisper. So the tracker locks on to one and keeps to it:
   moves with a constant velocity, smoothed from its own past; a candidate farther
   from the prediction than the gate is not it. The gate widens with the time since
   the track was last seen, at the speed a robot can move apart from the camera.
+- **Our own motion** (ego_motion.py), when the caller knows it: every stored position is moved
+  into this frame's camera coordinates first, so the velocity learned is the robot's over the
+  ground and the prediction holds through our own turning. The gate then grows only at
+  ``gate_speed_ego_mps`` (what the leader itself may do unseen), not at ``gate_speed_mps`` (which
+  must also cover our turning): on loop_dyn_duckiebots a robot in the oncoming lane took the
+  leader's track 0.6 s after the leader went out of view in a bend, inside a gate grown to 0.68 m.
 - **Range.** The candidate's range must be near the track's last range: range hardly
   changes between frames, while the bearing swings with our own turning (which this
   camera-frame prediction cannot know); on loop_obstacles the tracker jumped to a parked
@@ -54,6 +60,7 @@ from services.tracker.estimator import float_group
 class AssociationParams:
     gate_m: float = 0.20  # a candidate this far from the prediction may still be the track ...
     gate_speed_mps: float = 0.8  # ... and the gate grows by this per second unseen
+    gate_speed_ego_mps: float = 0.4  # ... or by this, when our own motion is known (it is compensated)
     lost_after_s: float = 0.7  # unseen this long (sim time): the track is dropped
     memory_s: float = 2.0  # this long after a track was dropped, only a robot at its range is taken
     expect_x_m: float = 0.45  # acquisition: where a leader is expected, ahead of the camera ...
@@ -71,6 +78,11 @@ class AssociationParams:
     refind_after_s: float = 0.1  # about 3 frames at 30 Hz
     confirm_hits: int = 3  # strong detections of a new track, in a row (gaps up to refind_after_s), before its lock
     velocity_smoothing: float = 0.5  # new velocity = this * measured + (1 - this) * old
+    # With our motion compensated the velocity is the robot's over the ground, which changes slowly, while a
+    # frame-to-frame difference of 1.5 cm noise is 0.45 m/s at 30 Hz: smoothed harder, and extrapolated for
+    # at most predict_max_s.
+    velocity_smoothing_ego: float = 0.1
+    predict_max_s: float = 0.7
     max_speed_mps: float = 1.5  # a measured velocity above this is a mismatch, not motion: not learned
 
     @classmethod
@@ -98,9 +110,23 @@ class _Track:
     seen_at: float
     first_seen: float = 0.0
     hits: int = 1
+    # Every frame since the last fix came with our motion: xy is that fix moved with us, the velocity is
+    # over the ground, and the range gates compare with the prediction.
+    compensated: bool = False
 
-    def predicted(self, stamp: float) -> np.ndarray:
-        return self.xy + self.velocity * max(0.0, stamp - self.seen_at)
+    def predicted(self, stamp: float, horizon_s: float) -> np.ndarray:
+        """Where it is now: the last fix carried on at its velocity (a compensated track for at most
+        ``horizon_s``)."""
+        unseen = max(0.0, stamp - self.seen_at)
+        return self.xy + self.velocity * (min(horizon_s, unseen) if self.compensated else unseen)
+
+    def move_with(self, motion) -> None:
+        self.xy, self.velocity = motion.point(self.xy), motion.vector(self.velocity)
+
+    def reference(self, stamp: float, horizon_s: float) -> np.ndarray:
+        """Where the range gates measure from: the prediction when our motion is compensated, else the last
+        fix (its bearing is unknown after our turning, but its range hardly changes)."""
+        return self.predicted(stamp, horizon_s) if self.compensated else self.xy
 
 
 @dataclass(frozen=True)
@@ -133,6 +159,7 @@ class LeaderAssociation:
         self._tentative: Optional[_Track] = None  # a new track, not yet confirmed (no lock reported)
         self._dropped: Optional[_Track] = None  # the last track, kept ``memory_s`` after it was lost
         self._next_id = 1
+        self._motion_known = False  # this update came with our own motion
 
     def reset(self) -> None:
         self._track, self._tentative, self._dropped = None, None, None
@@ -141,13 +168,22 @@ class LeaderAssociation:
     def track_id(self) -> int:
         return self._track.id if self._track else 0
 
-    def update(self, candidates: Sequence[Candidate], stamp: float) -> Decision:
+    def update(self, candidates: Sequence[Candidate], stamp: float, motion=None) -> Decision:
+        """``motion``: the camera's motion since the last update (ego_motion.CameraMotion), None: unknown."""
         p = self.params
         track = self._track
         latest = track or self._tentative
         if latest is not None and stamp < latest.seen_at:
             self.reset()  # time went backwards: a new episode
             track = None
+        self._motion_known = motion is not None
+        for kept in (self._track, self._tentative, self._dropped):
+            if kept is None:
+                continue
+            if motion is None:
+                kept.compensated = False
+            else:
+                kept.move_with(motion)
         if track is not None:
             index = self._follow(track, candidates, stamp)
             if index is not None:
@@ -185,15 +221,16 @@ class LeaderAssociation:
         if index is not None:
             chosen = candidates[index]
             self._tentative = _Track(0, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
-                                     np.asarray(chosen.box, float).copy(), chosen.histogram, stamp, first_seen=stamp)
+                                     np.asarray(chosen.box, float).copy(), chosen.histogram, stamp, first_seen=stamp,
+                                     compensated=self._motion_known)
         return index
 
     def _follow(self, track: _Track, candidates: Sequence[Candidate], stamp: float,
                 min_score: Optional[float] = None) -> Optional[int]:
         p = self.params
-        predicted = track.predicted(stamp)
+        predicted = track.predicted(stamp, p.predict_max_s)
         unseen = max(0.0, stamp - track.seen_at)
-        gate = p.gate_m + p.gate_speed_mps * unseen
+        gate = p.gate_m + (p.gate_speed_ego_mps if track.compensated else p.gate_speed_mps) * unseen
         if min_score is None:
             min_score = p.strong_score if unseen > p.refind_after_s else -math.inf
         best, best_cost = None, math.inf
@@ -210,7 +247,15 @@ class LeaderAssociation:
     def _acquire(self, candidates: Sequence[Candidate], stamp: float) -> Optional[int]:
         p = self.params
         dropped = self._dropped
-        if dropped is not None and stamp - dropped.seen_at <= p.memory_s:
+        if dropped is not None and stamp - dropped.seen_at <= p.memory_s and dropped.compensated:
+            # Our own motion is known: the lost robot is where its prediction says, within the gate, as a
+            # track is (a robot across the road at the same range is not it), and the nearest one wins.
+            predicted = dropped.predicted(stamp, p.predict_max_s)
+            gate = p.gate_m + p.gate_speed_ego_mps * (stamp - dropped.seen_at)
+            offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - predicted)) if self._range_ok(dropped, c, stamp)
+                       else np.inf for c in candidates]
+            reach = gate
+        elif dropped is not None and stamp - dropped.seen_at <= p.memory_s:
             # Where it went in the image depends on our own turning, which we do not know; how far away it
             # is hardly does: the one at the lost track's range, if any is near enough.
             last = float(np.linalg.norm(dropped.xy))
@@ -229,7 +274,8 @@ class LeaderAssociation:
     def _range_ok(self, track: _Track, c: Candidate, stamp: float) -> bool:
         p = self.params
         allowed = p.range_gate_m + p.range_rate_mps * max(0.0, stamp - track.seen_at)
-        return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(track.xy))) <= allowed
+        reference = track.reference(stamp, p.predict_max_s)
+        return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(reference))) <= allowed
 
     def _learn(self, track: _Track, c: Candidate, stamp: float) -> None:
         p = self.params
@@ -238,8 +284,10 @@ class LeaderAssociation:
         if dt > 1e-6:
             measured = (xy - track.xy) / dt
             if float(np.linalg.norm(measured)) <= p.max_speed_mps:
-                track.velocity = p.velocity_smoothing * measured + (1 - p.velocity_smoothing) * track.velocity
+                k = p.velocity_smoothing_ego if track.compensated and self._motion_known else p.velocity_smoothing
+                track.velocity = k * measured + (1 - k) * track.velocity
         track.xy, track.box, track.seen_at = xy.copy(), np.asarray(c.box, float).copy(), stamp
+        track.compensated = self._motion_known
         if c.histogram is not None:
             # A slow blend: the robot's look changes with its pose and the light, but not from frame to frame.
             track.histogram = c.histogram if track.histogram is None else 0.8 * track.histogram + 0.2 * c.histogram

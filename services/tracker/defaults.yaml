@@ -79,7 +79,8 @@ dolo:
   # Which duckiebot is the leader (services/tracker/association.py).
   association:
     gate_m: 0.20
-    gate_speed_mps: 0.8
+    gate_speed_mps: 0.8       # the gate grows by this per second unseen ...
+    gate_speed_ego_mps: 0.4   # ... or by this when our own motion is known (planner.cmd, ego_motion.py)
     lost_after_s: 0.7
     memory_s: 2.0           # after losing the leader, only a robot at its range is taken (the range gate below)
     expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
@@ -97,6 +98,8 @@ dolo:
     confirm_hits: 3         # a new track is a lock only after this many strong detections in a row (gaps up
                             # to refind_after_s): one frame's false robot does not take the lost leader's place
     velocity_smoothing: 0.5
+    velocity_smoothing_ego: 0.1  # the robot's velocity over the ground (our motion compensated) changes slowly
+    predict_max_s: 0.7           # ... and is carried on for at most this long unseen
     max_speed_mps: 1.5
   # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
   # sqrt(score): the shipped model's distance error is 1.6 cm median within 1 m and grows

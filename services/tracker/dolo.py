@@ -106,7 +106,8 @@ class DoloEstimator:
     def reset(self) -> None:
         self.association.reset()
 
-    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0) -> Estimate:
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0, motion=None) -> Estimate:
+        """``motion``: our camera's motion since the last frame (ego_motion.CameraMotion), None: unknown."""
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else cv2.cvtColor(bgr, cv2.COLOR_GRAY2RGB)
         camera = camera.scaled_to(rgb.shape[1], rgb.shape[0])
         detections = self.detector.detect(rgb, camera=camera)
@@ -116,7 +117,7 @@ class DoloEstimator:
                                 hue_saturation_histogram(bgr, np.asarray(detections[i].box), self.histogram_bins),
                                 score=float(detections[i].score))
                       for i in robots]
-        decision = self.association.update(candidates, stamp)
+        decision = self.association.update(candidates, stamp, motion)
         leader = robots[decision.index] if decision.index is not None else None
         sightings = [self._sighting(d, i == leader) for i, d in enumerate(detections)]
         if leader is None:

@@ -2,8 +2,10 @@
 protocol. The camera a mode is given is shared.camera's; the table of modes is
 in modes.py.
 
-A mode is a pure estimator: ``estimate(bgr, camera, stamp) -> Estimate``, no bus,
-no Zenoh, so it can be tested on one image. The node does the rest.
+A mode is a pure estimator: ``estimate(bgr, camera, stamp, motion) -> Estimate``, no bus,
+no Zenoh, so it can be tested on one image. ``motion`` is the camera's own motion since the
+last frame (ego_motion.CameraMotion) for a mode that asks for it (modes.Mode.uses_motion),
+else None. The node does the rest.
 """
 
 from __future__ import annotations
@@ -129,7 +131,7 @@ class Uncertainty:
 
 
 class Estimator(Protocol):
-    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float) -> Estimate: ...
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float, motion=None) -> Estimate: ...
 
     def reset(self) -> None:
         """Forget history (a new episode, a jump back in time)."""

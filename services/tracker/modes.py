@@ -36,6 +36,7 @@ class Mode:
     options: tuple[Option, ...] = ()
     doc: str = ""
     detects_objects: bool = False  # it also publishes everything it saw on tracker.objects
+    uses_motion: bool = False  # it hears our commands (planner.cmd) for its prediction (ego_motion.py)
 
     def dest(self, option: Option) -> str:
         return f"{self.name}.{option.key}"
@@ -68,7 +69,7 @@ MODES: dict[str, Mode] = {mode.name: mode for mode in (
     Mode("aruco", "services.tracker.aruco:ArucoEstimator.from_params", doc="the leader's rear ArUco marker",
          options=(Option("--marker-id", "marker_id", int, "ArUco id to follow"),
                   Option("--marker-size", "marker_size_m", float, "marker side in metres"))),
-    Mode("dolo", "services.tracker.dolo:DoloEstimator.from_params", detects_objects=True,
+    Mode("dolo", "services.tracker.dolo:DoloEstimator.from_params", detects_objects=True, uses_motion=True,
          doc="DOLO, the ONNX detector with distance and rotation heads; the leader by association",
          options=(Option("--model", "model", str, "the exported model (.onnx)"),
                   Option("--conf", "conf_threshold", float, "detection score threshold"))),

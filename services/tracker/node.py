@@ -5,6 +5,9 @@
 
 The loop is thin on purpose: ``FrameTracker`` turns messages into Targets with
 no bus (tests drive it directly), ``run`` moves messages between it and Zenoh.
+A mode that predicts where the leader goes (DOLO's association) also hears our
+own commands on planner.cmd, and gets the camera's motion since the last frame
+from them (ego_motion.py).
 The node is named ``tracker/<name>``, so its liveliness token is
 ``duckiefollow/alive/<robot>/tracker/<name>``, which the planner watches to tell
 "nothing seen" (found=false) from "tracker gone" (token dropped).
@@ -19,6 +22,7 @@ from pathlib import Path
 from typing import Optional
 
 from services.tracker import modes
+from services.tracker.ego_motion import EgoMotion
 from services.tracker.estimator import Estimator
 from shared import keys, schema
 from shared import params as params_mod
@@ -32,8 +36,11 @@ DEFAULTS = Path(__file__).with_name("defaults.yaml")
 class FrameTracker:
     """Messages to Targets for one tracker: keeps the camera model and the mode."""
 
-    def __init__(self, name: str, estimator: Estimator, log: Optional[logging.Logger] = None):
+    def __init__(self, name: str, estimator: Estimator, log: Optional[logging.Logger] = None,
+                 ego: Optional[EgoMotion] = None, clock=time.time):
         self.name, self.estimator = name, estimator
+        self.ego = ego  # None: the mode takes no motion
+        self._clock = clock  # wall time, for the age of the last command
         self.camera: Optional[Camera] = None
         self.log = log or logging.getLogger(f"duckiefollow.tracker.{name}")
         self._last_seq: Optional[int] = None
@@ -43,6 +50,13 @@ class FrameTracker:
 
     def on_camera_info(self, info: schema.CameraInfo) -> None:
         self.camera = Camera.from_info(info)
+        if self.ego is not None:
+            self.ego.set_camera_forward(info.camera_forward_m)
+
+    def on_command(self, command: schema.Command) -> None:
+        """A command on planner.cmd: what our wheels are doing next (for the mode's prediction)."""
+        if self.ego is not None:
+            self.ego.on_command(command.linear_mps, command.angular_radps, self._clock())
 
     def on_image(self, image: schema.Image) -> schema.Target:
         """The Target for this frame; found=false when nothing usable is seen."""
@@ -51,6 +65,8 @@ class FrameTracker:
         if self._last_seq is not None and image.seq < self._last_seq:
             self.estimator.reset()  # the sim restarted: old history would mislead
         self._last_seq = image.seq
+        # Every frame steps the dead reckoning, used or not, so the next frame's motion starts from this one.
+        motion = self.ego.step(image.stamp, self._clock()) if self.ego is not None else None
         if self.camera is None:
             self._warn_once("no_info", "no CameraInfo yet: publishing found=false until it comes")
             return self._nothing(image, start)
@@ -59,7 +75,7 @@ class FrameTracker:
         except FrameError as err:
             self._warn_once("bad_frame", f"{err} (further bad frames are not logged)")
             return self._nothing(image, start)
-        estimate = self.estimator.estimate(bgr, self.camera_for(bgr.shape[1], bgr.shape[0]), image.stamp)
+        estimate = self.estimator.estimate(bgr, self.camera_for(bgr.shape[1], bgr.shape[0]), image.stamp, motion)
         self.sightings = estimate.to_sightings(self.name, image.seq, image.stamp)
         return estimate.to_target(self.name, image.seq, image.stamp, self._ms_since(start))
 
@@ -109,7 +125,8 @@ def run(args: argparse.Namespace) -> int:
     name = args.name or mode
     log = setup_logging(f"tracker/{name}", args.verbose)
     params = params_mod.load_params(DEFAULTS, args.params, args.set)
-    tracker = FrameTracker(name, make_estimator(mode, params, args), log)
+    uses_motion = modes.MODES[mode].uses_motion
+    tracker = FrameTracker(name, make_estimator(mode, params, args), log, ego=EgoMotion() if uses_motion else None)
     with Node(f"tracker/{name}", args) as node:
         targets = node.publisher(keys.TRACKER_TARGET, tracker=name)
         objects = node.publisher(keys.TRACKER_OBJECTS, tracker=name) if modes.MODES[mode].detects_objects else None
@@ -121,7 +138,8 @@ def run(args: argparse.Namespace) -> int:
                 objects.put(tracker.sightings)  # before the Target: the planner acts on a frame's Target
             return target
 
-        serve_camera(node, tracker.on_camera_info, answer, targets)
+        serve_camera(node, tracker.on_camera_info, answer, targets,
+                     also={keys.PLANNER_CMD: tracker.on_command} if uses_motion else None)
         log.info("stopped after %d targets", targets.sent)
     return 0
 

@@ -1,0 +1,192 @@
+"""Our own motion from our commands (services/tracker/ego_motion.py), and the association using it."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
+from services.tracker.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
+from services.tracker.estimator import Estimate
+from services.tracker.node import FrameTracker
+from shared import schema
+from shared.contract import RobotResponse
+from tests.test_tracker_dolo import robot, seen_for_a_lock
+
+DATA = Path(__file__).parent / "data"
+DT = 1.0 / 30.0
+INSTANT = RobotResponse(0.0, 0.0, 0.0)  # the command done at once: motions in closed form
+
+
+def drive(ego: EgoMotion, v: float, w: float, frames: int, t0: float = 0.0) -> list:
+    """The motion of each frame, the same command sent with each (as the planner answers every frame)."""
+    motions = []
+    for k in range(frames + 1):
+        ego.on_command(v, w, wall_time=t0 + k * DT)
+        motions.append(ego.step(t0 + k * DT, wall_time=t0 + k * DT))
+    return motions
+
+
+def total(motions: list[CameraMotion]) -> CameraMotion:
+    """The motions chained: where the camera ended up in its first frame."""
+    x = y = th = 0.0
+    for m in motions:
+        c, s = math.cos(th), math.sin(th)
+        x, y, th = x + c * m.x - s * m.y, y + s * m.x + c * m.y, th + m.theta
+    return CameraMotion(x, y, th)
+
+
+def test_no_motion_before_a_command_and_on_the_first_frame():
+    ego = EgoMotion()
+    assert ego.step(0.0, 0.0) is None and ego.step(DT, DT) is None  # nothing heard yet
+    ego.on_command(0.2, 0.0, wall_time=DT)
+    assert ego.step(2 * DT, 2 * DT) is not None
+
+
+def test_straight_and_turning_in_closed_form_without_a_response_lag():
+    ego = EgoMotion(EgoMotionParams(camera_forward_m=0.0), response=INSTANT)
+    moved = total(drive(ego, 0.3, 0.0, 30)[1:])
+    assert moved.x == pytest.approx(0.3, abs=1e-9) and moved.y == pytest.approx(0.0, abs=1e-9)
+    ego = EgoMotion(EgoMotionParams(camera_forward_m=0.0), response=INSTANT)
+    turned = total(drive(ego, 0.2, 2.0, 30)[1:])  # one second on a circle of 0.1 m
+    assert turned.theta == pytest.approx(2.0, abs=1e-9)
+    assert (turned.x, turned.y) == pytest.approx((0.1 * math.sin(2.0), 0.1 * (1 - math.cos(2.0))), abs=1e-9)
+
+
+def test_a_camera_ahead_of_the_axle_swings_sideways_when_we_turn_on_the_spot():
+    ego = EgoMotion(EgoMotionParams(camera_forward_m=0.066), response=INSTANT)
+    turned = total(drive(ego, 0.0, math.pi / 2, 30)[1:])
+    assert turned.theta == pytest.approx(math.pi / 2, abs=1e-9)
+    assert (turned.x, turned.y) == pytest.approx((-0.066, 0.066), abs=1e-9)
+
+
+def test_the_robots_response_delays_the_motion():
+    lagged = total(drive(EgoMotion(), 0.3, 0.0, 6)[1:])  # 0.2 s: the 0.15 s dead time and a lag
+    assert 0.0 < lagged.x < 0.3 * 6 * DT * 0.5
+
+
+def test_a_stale_command_a_stall_or_time_going_back_give_no_motion():
+    ego = EgoMotion(EgoMotionParams(stale_s=0.5, max_step_s=0.5))
+    drive(ego, 0.2, 0.0, 3)
+    assert ego.step(4 * DT, wall_time=4 * DT + 0.6) is None  # the planner went quiet
+    ego.on_command(0.2, 0.0, wall_time=10.0)
+    assert ego.step(5 * DT, wall_time=10.0) is not None
+    assert ego.step(5 * DT + 0.8, wall_time=10.0) is None  # 0.8 s between frames: a stall
+    assert ego.step(0.0, wall_time=10.0) is None  # a new episode
+
+
+def test_a_nan_command_is_not_taken():
+    ego = EgoMotion()
+    ego.on_command(float("nan"), 0.0, wall_time=0.0)
+    ego.step(0.0, 0.0)
+    assert ego.step(DT, DT) is None
+
+
+def test_a_point_on_the_ground_moves_against_our_motion():
+    m = CameraMotion(0.1, 0.0, math.pi / 2)  # forward 0.1 m, then a quarter turn left
+    assert m.point(np.array([0.5, 0.0])) == pytest.approx(np.array([0.0, -0.4]))
+    assert m.vector(np.array([0.2, 0.0])) == pytest.approx(np.array([0.0, -0.2]))
+
+
+# --- the association with our motion ---------------------------------------------------
+
+
+def test_a_leader_kept_through_our_turn_that_the_camera_frame_prediction_loses():
+    # The leader stops 0.5 m ahead, out of view for 0.3 s while we turn 1 rad left on the spot: it is
+    # then 0.48 m from where it was in the image, beyond the old gate (0.2 + 0.8 x 0.3 = 0.44 m).
+    turn = CameraMotion(0.0, 0.0, 1.0 / 9)
+    for motion in (None, turn):
+        assoc = LeaderAssociation()
+        seen_for_a_lock(assoc, [robot(0.5, 0.0)], 0.0, motion)
+        for k in range(1, 10):
+            assoc.update([], k * DT, motion)
+        seen = np.array([0.5 * math.cos(-1.0), 0.5 * math.sin(-1.0)])
+        decision = assoc.update([robot(*seen)], 10 * DT, motion)
+        assert (decision.index == 0) == (motion is not None), motion
+
+
+def _replayed(frames: list[dict], camera_forward_m: float, use_motion: bool) -> list[tuple[int, bool]]:
+    """(seq, whether the one chosen is the true leader) for every frame where the association chose one."""
+    assoc = LeaderAssociation()
+    ego = EgoMotion(EgoMotionParams(camera_forward_m=camera_forward_m))
+    chosen = []
+    for frame in frames:
+        if frame["command"] is not None:
+            ego.on_command(*frame["command"])
+        motion = ego.step(frame["stamp"], frame["wall_time"])
+        robots = frame["robots"]
+        candidates = [Candidate(np.array([r["x_m"], r["y_m"]]), np.array(r["box"]), None, r["score"]) for r in robots]
+        decision = assoc.update(candidates, frame["stamp"], motion if use_motion else None)
+        if decision.index is not None:
+            chosen.append((frame["seq"], robots[decision.index]["leader"]))
+    return chosen
+
+
+def test_an_oncoming_robot_is_not_taken_for_the_leader_lost_in_a_right_bend_when_our_motion_is_known():
+    # loop_dyn_duckiebots seed 2, recorded: in the right bend the leader left the view to the right, and a
+    # robot coming the other way closed in from ahead-left; 0.8 s after the loss it was at the lost leader's
+    # range, and the camera-frame rule took it for the leader: the follower stopped "too close" to it.
+    data = json.loads((DATA / "association_loop_dyn_s2.json").read_text())
+    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
+    old = _replayed(frames, forward, use_motion=False)
+    assert any(not is_leader for _, is_leader in old), "the camera-frame rule took another robot (the case)"
+    new = _replayed(frames, forward, use_motion=True)
+    assert new and all(is_leader for _, is_leader in new), [seq for seq, is_leader in new if not is_leader]
+    assert len(new) >= 0.9 * sum(1 for _, is_leader in old if is_leader)  # and the leader as often as before
+
+
+def test_motion_known_grows_the_gate_more_slowly():
+    p = AssociationParams()
+    assert p.gate_speed_ego_mps < p.gate_speed_mps
+    # Unseen 0.47 s with our motion known, a robot 0.5 m from the prediction is beyond the gate
+    # (0.2 + 0.4 x 0.47 = 0.39 m); without, it is inside (0.2 + 0.8 x 0.47 = 0.57 m).
+    for motion, kept in ((None, True), (CameraMotion(0.0, 0.0, 0.0), False)):
+        assoc = LeaderAssociation()
+        seen_for_a_lock(assoc, [robot(0.5, 0.0)], 0.0, motion)
+        for k in range(1, 15):
+            assoc.update([], k * DT, motion)
+        assert (assoc.update([robot(0.5, 0.5)], 15 * DT, motion).index is not None) == kept, motion
+
+
+# --- the node's FrameTracker gives the mode the motion ---------------------------------
+
+
+class _Recorder:
+    def __init__(self):
+        self.motions = []
+
+    def estimate(self, bgr, camera, stamp, motion=None):
+        self.motions.append(motion)
+        return Estimate(found=False)
+
+    def reset(self):
+        pass
+
+
+def test_the_frame_tracker_turns_commands_into_the_modes_motion():
+    from tests.test_tracker_node import CAMERA, camera_info, image
+
+    clock = [100.0]
+    recorder = _Recorder()
+    tracker = FrameTracker("dolo", recorder, ego=EgoMotion(response=INSTANT), clock=lambda: clock[0])
+    tracker.on_camera_info(camera_info())
+    frame = np.zeros((CAMERA.height, CAMERA.width, 3), np.uint8)
+    tracker.on_image(image(frame, 0))
+    tracker.on_command(schema.Command(seq=0, stamp=0.0, linear_mps=0.3, angular_radps=0.0, source="planner"))
+    tracker.on_image(image(frame, 1))
+    clock[0] += 2.0  # the planner has gone quiet
+    tracker.on_image(image(frame, 2))
+    first, second, third = recorder.motions
+    assert first is None and third is None
+    assert second.x == pytest.approx(0.3 * DT) and second.theta == pytest.approx(0.0)
+    without = _Recorder()
+    plain = FrameTracker("aruco", without)
+    plain.on_camera_info(camera_info())
+    plain.on_command(schema.Command(seq=0, stamp=0.0, linear_mps=0.3, angular_radps=0.0))
+    plain.on_image(image(frame, 0))
+    plain.on_image(image(frame, 1))
+    assert without.motions == [None, None]
