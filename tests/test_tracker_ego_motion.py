@@ -109,9 +109,10 @@ def test_a_leader_kept_through_our_turn_that_the_camera_frame_prediction_loses()
         assert (decision.index == 0) == (motion is not None), motion
 
 
-def _replayed(frames: list[dict], camera_forward_m: float, use_motion: bool) -> list[tuple[int, bool]]:
+def _replayed(frames: list[dict], camera_forward_m: float, use_motion: bool,
+              params: AssociationParams = AssociationParams()) -> list[tuple[int, bool]]:
     """(seq, whether the one chosen is the true leader) for every frame where the association chose one."""
-    assoc = LeaderAssociation()
+    assoc = LeaderAssociation(params)
     ego = EgoMotion(EgoMotionParams(camera_forward_m=camera_forward_m))
     chosen = []
     for frame in frames:
@@ -137,6 +138,20 @@ def test_an_oncoming_robot_is_not_taken_for_the_leader_lost_in_a_right_bend_when
     new = _replayed(frames, forward, use_motion=True)
     assert new and all(is_leader for _, is_leader in new), [seq for seq, is_leader in new if not is_leader]
     assert len(new) >= 0.9 * sum(1 for _, is_leader in old if is_leader)  # and the leader as often as before
+
+
+def test_a_leader_cut_by_the_images_side_and_placed_farther_each_frame_does_not_walk_the_track_away():
+    # loop_dyn_duckiebots seed 0, recorded with our motion known: 0.45 m ahead at +34 deg in a left bend,
+    # the leader ran off the image's left side, and DOLO placed what was left of it 0.13 m farther in one
+    # frame (0.58 -> 0.71 m), then farther still; with a 0.12 m range gate the track followed, step by step,
+    # out to another robot 1 m ahead, the follower sped up to close that gap and drove into the leader.
+    data = json.loads((DATA / "association_loop_dyn_s0_walk.json").read_text())
+    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
+    loose = _replayed(frames, forward, use_motion=True, params=AssociationParams(range_gate_m=0.12))
+    assert any(not is_leader for _, is_leader in loose), "the loose gate walked to another robot (the case)"
+    chosen = _replayed(frames, forward, use_motion=True)
+    assert sum(not is_leader for _, is_leader in chosen) <= 1, [seq for seq, is_leader in chosen if not is_leader]
+    assert sum(is_leader for _, is_leader in chosen) >= 0.9 * sum(is_leader for _, is_leader in loose)
 
 
 def test_motion_known_grows_the_gate_more_slowly():

@@ -72,7 +72,7 @@ class AssociationParams:
     # Range (camera to robot) barely changes from frame to frame whatever we do, while bearing swings
     # with our own turning, which the camera-frame prediction cannot know: a candidate whose range is
     # off the track's last range by more than this, growing with the time unseen, is not it.
-    range_gate_m: float = 0.12
+    range_gate_m: float = 0.08
     range_rate_mps: float = 0.35
     strong_score: float = 0.65  # a lock, or a track found again after refind_after_s unseen, needs this score
     refind_after_s: float = 0.1  # about 3 frames at 30 Hz

@@ -89,7 +89,10 @@ dolo:
     weight_position: 1.0
     weight_overlap: 0.5
     weight_appearance: 0.5
-    range_gate_m: 0.12      # the range may differ from the track's last by this ...
+    range_gate_m: 0.08      # the range may differ from the track's last (or, our motion known, its prediction)
+                            # by this ... (DOLO's range error is 1.6 cm median within 1 m: 0.08 is 5 of it.
+                            # At 0.12 a leader cut by the image's side, placed 0.13 m farther each frame,
+                            # walked the track out to a robot 1 m ahead: loop_dyn_duckiebots seed 0)
     range_rate_mps: 0.35    # ... growing by this per second unseen (bearing swings as we turn; range does not)
     strong_score: 0.65      # a lock, or a track found again after refind_after_s unseen, needs this score
                             # (the sign DOLO took for the leader: 0.43 median, 0.63 at most; a whole robot
