@@ -53,6 +53,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from services.tracker.ego_motion import CameraMotion
 from services.tracker.estimator import float_group
 
 
@@ -120,7 +121,7 @@ class _Track:
         unseen = max(0.0, stamp - self.seen_at)
         return self.xy + self.velocity * (min(horizon_s, unseen) if self.compensated else unseen)
 
-    def move_with(self, motion) -> None:
+    def move_with(self, motion: CameraMotion) -> None:
         self.xy, self.velocity = motion.point(self.xy), motion.vector(self.velocity)
 
     def reference(self, stamp: float, horizon_s: float) -> np.ndarray:
@@ -168,7 +169,8 @@ class LeaderAssociation:
     def track_id(self) -> int:
         return self._track.id if self._track else 0
 
-    def update(self, candidates: Sequence[Candidate], stamp: float, motion=None) -> Decision:
+    def update(self, candidates: Sequence[Candidate], stamp: float,
+               motion: Optional[CameraMotion] = None) -> Decision:
         """``motion``: the camera's motion since the last update (ego_motion.CameraMotion), None: unknown."""
         p = self.params
         track = self._track

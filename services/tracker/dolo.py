@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
+from services.tracker.ego_motion import CameraMotion
 from services.tracker.estimator import Estimate, Uncertainty
 from services.tracker.threads import Threads
 from shared import schema
@@ -106,7 +107,8 @@ class DoloEstimator:
     def reset(self) -> None:
         self.association.reset()
 
-    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0, motion=None) -> Estimate:
+    def estimate(self, bgr: np.ndarray, camera: Camera, stamp: float = 0.0,
+                 motion: Optional[CameraMotion] = None) -> Estimate:
         """``motion``: our camera's motion since the last frame (ego_motion.CameraMotion), None: unknown."""
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB) if bgr.ndim == 3 else cv2.cvtColor(bgr, cv2.COLOR_GRAY2RGB)
         camera = camera.scaled_to(rgb.shape[1], rgb.shape[0])
