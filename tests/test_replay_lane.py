@@ -77,13 +77,15 @@ def test_replayed_frames_give_the_recorded_lane_estimates(router, spawn, tmp_pat
     recorded = _estimates(episode)
     assert len(recorded) >= len(rows) and sum(e["valid"] for e in recorded.values()) >= len(rows) // 2
 
-    # The replay: a fresh lane service, fed the recording's camera keys at their recorded pace.
+    # The replay: a fresh lane service, fed the recording's camera keys in their recorded rhythm.
     fresh = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane-again", router.env)
     fresh.wait_output("lane detector up", timeout=20.0)
     recorder = spawn(cli("record", "-o", str(again), keys.LANE.key()), "record-again", env=router.env)
     recorder.wait_output("recording", timeout=20.0)
     time.sleep(0.5)  # both subscriptions declared at the router before the first frame
-    play = spawn(cli("replay", str(episode), "--rate", "1", *camera_keys), "replay", env=router.env)
+    # A quarter of the recorded pace: the lane service keeps only the latest frame, and on a loaded machine a
+    # frame that came while it was still busy with the last was dropped at the recorded pace.
+    play = spawn(cli("replay", str(episode), "--rate", "0.25", *camera_keys), "replay", env=router.env)
     assert play.wait(60) == 0, play.output()[-2000:]
     time.sleep(0.5)
     _stop_recorder(recorder)
