@@ -23,7 +23,6 @@ path the robot drove, not where a changed tracker would have driven it.
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,10 +31,11 @@ from typing import Optional
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation, iou
-from services.tracker.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
+from services.tracker.ego_motion import CameraMotion, EgoMotion, EgoMotionParams, camera_motion
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
 from shared import schema
+from shared.odometry import Pose
 from tools.eval import episode as episode_mod
 
 LEADER_IOU = 0.3  # a detection whose box overlaps the true leader box this much is the leader
@@ -63,14 +63,8 @@ def _box(b: schema.Box) -> np.ndarray:
     return np.array([b.x0, b.y0, b.x1, b.y1], float)
 
 
-def true_motion(before: schema.Pose2D, after: schema.Pose2D, camera_forward_m: float) -> CameraMotion:
-    """The camera's motion between two true follower poses (the axle's), in the earlier camera frame."""
-    c, s = math.cos(before.theta), math.sin(before.theta)
-    dx, dy = after.x - before.x, after.y - before.y
-    ax, ay = c * dx + s * dy, -s * dx + c * dy
-    dtheta = math.remainder(after.theta - before.theta, math.tau)
-    f = camera_forward_m
-    return CameraMotion(ax + f * (math.cos(dtheta) - 1.0), ay + f * math.sin(dtheta), dtheta)
+def _pose(p: schema.Pose2D) -> Pose:
+    return Pose(p.x, p.y, p.theta)
 
 
 def replay(episode: episode_mod.Episode, params: AssociationParams, min_score: float, way: str,
@@ -90,7 +84,7 @@ def replay(episode: episode_mod.Episode, params: AssociationParams, min_score: f
                 ego.on_command(command.linear_mps, command.angular_radps, command.wall_time)
             motion = ego.step(frame.stamp, frame.wall_time)
         elif way == "true motion" and previous is not None and t is not None:
-            motion = true_motion(previous.follower, t.follower, camera_forward)
+            motion = camera_motion(_pose(previous.follower), _pose(t.follower), camera_forward)
         previous = t
         robots = [o for o in frame.objects if o.label == "duckiebot" and o.score >= min_score]
         candidates = [Candidate(np.array([o.x_m, o.y_m]), _box(o.box), None, o.score) for o in robots]

@@ -232,7 +232,7 @@ class LeaderAssociation:
         p = self.params
         predicted = track.predicted(stamp, p.predict_max_s)
         unseen = max(0.0, stamp - track.seen_at)
-        gate = p.gate_m + (p.gate_speed_ego_mps if track.compensated else p.gate_speed_mps) * unseen
+        gate = self._gate(track, stamp)
         if min_score is None:
             min_score = p.strong_score if unseen > p.refind_after_s else -math.inf
         best, best_cost = None, math.inf
@@ -253,10 +253,9 @@ class LeaderAssociation:
             # Our own motion is known: the lost robot is where its prediction says, within the gate, as a
             # track is (a robot across the road at the same range is not it), and the nearest one wins.
             predicted = dropped.predicted(stamp, p.predict_max_s)
-            gate = p.gate_m + p.gate_speed_ego_mps * (stamp - dropped.seen_at)
             offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - predicted)) if self._range_ok(dropped, c, stamp)
                        else np.inf for c in candidates]
-            reach = gate
+            reach = self._gate(dropped, stamp)
         elif dropped is not None and stamp - dropped.seen_at <= p.memory_s:
             # Where it went in the image depends on our own turning, which we do not know; how far away it
             # is hardly does: the one at the lost track's range, if any is near enough.
@@ -273,6 +272,13 @@ class LeaderAssociation:
             return None
         return int(np.argmin(offsets))
 
+    def _gate(self, track: _Track, stamp: float) -> float:
+        """How far from its prediction a candidate may be and still be ``track``: growing while it is unseen,
+        more slowly when our own motion is compensated (only the robot's own motion is then unknown)."""
+        p = self.params
+        speed = p.gate_speed_ego_mps if track.compensated else p.gate_speed_mps
+        return p.gate_m + speed * max(0.0, stamp - track.seen_at)
+
     def _range_ok(self, track: _Track, c: Candidate, stamp: float) -> bool:
         p = self.params
         allowed = p.range_gate_m + p.range_rate_mps * max(0.0, stamp - track.seen_at)
@@ -286,7 +292,7 @@ class LeaderAssociation:
         if dt > 1e-6:
             measured = (xy - track.xy) / dt
             if float(np.linalg.norm(measured)) <= p.max_speed_mps:
-                k = p.velocity_smoothing_ego if track.compensated and self._motion_known else p.velocity_smoothing
+                k = p.velocity_smoothing_ego if track.compensated else p.velocity_smoothing
                 track.velocity = k * measured + (1 - k) * track.velocity
         track.xy, track.box, track.seen_at = xy.copy(), np.asarray(c.box, float).copy(), stamp
         track.compensated = self._motion_known

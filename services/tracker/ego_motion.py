@@ -21,14 +21,14 @@ Pure: no bus, no image. The node feeds it commands and frame stamps.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Optional
 
 import numpy as np
 
 from shared.contract import FOLLOWER_RESPONSE, RobotResponse
 from shared.geometry import wrap_angle
-from shared.odometry import Actuator, Odometry
+from shared.odometry import Actuator, Odometry, Pose
 
 
 @dataclass(frozen=True)
@@ -52,6 +52,18 @@ class CameraMotion:
         return np.array([c * float(v[0]) + s * float(v[1]), -s * float(v[0]) + c * float(v[1])])
 
 
+def camera_motion(before: Pose, after: Pose, camera_forward_m: float) -> CameraMotion:
+    """The camera's motion between two poses of the axle (any frame, x, y, theta), in the earlier camera
+    frame: the axle's displacement turned into the earlier axle frame, then the camera's, which sits
+    ``camera_forward_m`` ahead of the axle and swings sideways as the robot turns."""
+    c, s = math.cos(before.theta), math.sin(before.theta)
+    dx, dy = after.x - before.x, after.y - before.y
+    ax, ay = c * dx + s * dy, -s * dx + c * dy
+    dtheta = wrap_angle(after.theta - before.theta)
+    f = camera_forward_m
+    return CameraMotion(ax + f * (math.cos(dtheta) - 1.0), ay + f * math.sin(dtheta), dtheta)
+
+
 @dataclass(frozen=True)
 class EgoMotionParams:
     camera_forward_m: float = 0.066  # camera ahead of the axle (CameraInfo's camera_forward_m)
@@ -72,7 +84,7 @@ class EgoMotion:
         self._stamp: Optional[float] = None
 
     def set_camera_forward(self, metres: float) -> None:
-        self.params = EgoMotionParams(float(metres), self.params.max_step_s, self.params.stale_s)
+        self.params = replace(self.params, camera_forward_m=float(metres))
 
     def on_command(self, linear_mps: float, angular_radps: float, wall_time: float) -> None:
         if math.isfinite(linear_mps) and math.isfinite(angular_radps):
@@ -81,23 +93,16 @@ class EgoMotion:
 
     def step(self, stamp: float, wall_time: float) -> Optional[CameraMotion]:
         """The camera's motion since the last frame (``stamp`` in sim seconds); None when it is unknown."""
+        if self._stamp is not None and stamp < self._stamp:
+            self.reset()  # time went backwards: a new episode
         last, self._stamp = self._stamp, float(stamp)
-        if last is None or stamp < last:
-            if last is not None:
-                self.reset()
-                self._stamp = float(stamp)
+        if last is None:
             return None
         dt = stamp - last
         if self._command is None or dt > self.params.max_step_s or wall_time - self._command_wall > self.params.stale_s:
             self._odometry.actuator.reset()  # what it was doing is unknown: start the next stretch from rest
             return None
-        before = self._odometry.pose
-        x0, y0, th0 = before.x, before.y, before.theta
+        pose = self._odometry.pose
+        before = Pose(pose.x, pose.y, pose.theta)  # advance() moves the odometry's pose in place
         after = self._odometry.advance(self._command[0], self._command[1], dt)
-        # The axle's motion in the last axle frame, then the camera's (it sits camera_forward_m ahead).
-        c, s = math.cos(th0), math.sin(th0)
-        dx, dy = after.x - x0, after.y - y0
-        ax, ay = c * dx + s * dy, -s * dx + c * dy
-        dtheta = wrap_angle(after.theta - th0)
-        f = self.params.camera_forward_m
-        return CameraMotion(ax + f * (math.cos(dtheta) - 1.0), ay + f * math.sin(dtheta), dtheta)
+        return camera_motion(before, after, self.params.camera_forward_m)
