@@ -80,7 +80,10 @@ dolo:
   association:
     gate_m: 0.20
     gate_speed_mps: 0.8       # the gate grows by this per second unseen ...
-    gate_speed_ego_mps: 0.4   # ... or by this when our own motion is known (planner.cmd, ego_motion.py)
+    gate_speed_ego_mps: 0.3   # ... or by this when our own motion is known (planner.cmd, ego_motion.py): what
+                              # the leader's own speed (0.2-0.35 m/s) may add to its prediction's error. At 0.4 a
+                              # false "duckiebot" on the image's other side, 0.5 m from the prediction 1.0 s after
+                              # the leader left the view, became the leader (fused6 regress_4way_adam seed 1)
     lost_after_s: 0.7
     memory_s: 2.0           # after losing the leader, only a robot at its range is taken (the range gate below)
     expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
