@@ -76,6 +76,22 @@ def test_the_shipped_suites_load_and_say_what_the_issue_asks():
     assert len(suites["smoke"].episodes) == 1
 
 
+def test_the_three_tracker_suites_run_the_same_episodes_with_their_own_trackers():
+    """Issue 13 compares DOLO alone, ArUco alone and both fused on each figure: same maps, seeds, routes."""
+    suites = {name: suite_mod.load(name) for name in ("dolo6", "aruco6", "fused6")}
+    trackers = {"dolo6": ["dolo"], "aruco6": ["aruco"], "fused6": ["aruco", "dolo"]}
+
+    def without_trackers(episode):
+        return {k: v for k, v in episode.items() if k not in ("trackers", "policy")}
+
+    reference = [without_trackers(e) for e in suites["dolo6"].episodes]
+    assert len(reference) == 18
+    for name, suite in suites.items():
+        assert [without_trackers(e) for e in suite.episodes] == reference, name
+        assert all(sorted(e["trackers"]) == trackers[name] for e in suite.episodes), name
+    assert all(e["policy"] == "fuse" for e in suites["fused6"].episodes)
+
+
 def test_an_episode_spec_becomes_the_sims_and_planners_command_lines(tmp_path):
     s = suite_mod.load(write(tmp_path, """
 matrix: {maps: [udem1]}
