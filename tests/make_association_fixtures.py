@@ -1,4 +1,4 @@
-"""Write tests/data/association_*.json: slices of recorded dolo6 episodes for the association's tests.
+"""Write tests/data/association_*.json: slices of recorded episodes (dolo6, fused6) for the association's tests.
 
     .venv/bin/python -m tests.make_association_fixtures RUN_FOLDER NAME EPISODE FIRST LAST
 
@@ -52,7 +52,8 @@ def main(argv: Optional[list[str]] = None) -> int:
                        "command": None if command is None else
                        [round(command.linear_mps, 4), round(command.angular_radps, 4), round(command.wall_time, 4)],
                        "robots": robots})
-    meta = {"source": f"{args.run}/episodes/{args.episode} (duckiefollow eval dolo6), frames {args.first}-{args.last}",
+    meta = {"source": f"{args.run}/episodes/{args.episode} (duckiefollow eval {args.run.name}), "
+                      f"frames {args.first}-{args.last}",
             "camera_forward_m": episode.infos[-1].camera_forward_m,
             "what": "DOLO's duckiebots per frame, the command acted on since the last frame, and whether each "
                     f"is the true leader (box IoU >= {LEADER_IOU} with the sim's)"}
