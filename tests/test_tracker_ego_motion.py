@@ -154,30 +154,32 @@ def test_a_leader_cut_by_the_images_side_and_placed_farther_each_frame_does_not_
     assert sum(is_leader for _, is_leader in chosen) >= 0.9 * sum(is_leader for _, is_leader in loose)
 
 
+def _at_the_wide_gate_and_the_default(fixture: str) -> tuple[list, list]:
+    """Replayed with our motion at the gate's old growth (0.4 m/s), where something other than the leader
+    is taken (the case), and at the default, where only the leader is; both choices returned."""
+    data = json.loads((DATA / fixture).read_text())
+    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
+    wide = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.4))
+    assert any(not is_leader for _, is_leader in wide), "at 0.4 m/s another robot is taken (the case)"
+    chosen = _replayed(frames, forward, use_motion=True)
+    assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
+    return wide, chosen
+
+
 def test_a_false_robot_on_the_images_other_side_does_not_take_the_leader_lost_to_the_right():
     # fused6 regress_4way_adam seed 1, recorded: close behind the leader turning right, the leader left the
     # view at -44 deg; 1.0 s later DOLO saw a "duckiebot" at +31 deg, 0.4 m away (nothing was there), 0.5 m
     # from the lost leader's prediction. A gate grown at 0.4 m/s took it for the leader found again, and the
     # follower steered left at it, off the road, into a house and a cone.
-    data = json.loads((DATA / "association_regress_s1_other_side.json").read_text())
-    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    loose = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.4))
-    assert any(not is_leader for _, is_leader in loose), "the wide gate took the false robot (the case)"
-    chosen = _replayed(frames, forward, use_motion=True)
-    assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
-    assert len(chosen) >= sum(is_leader for _, is_leader in loose)  # the leader kept as long as before
+    wide, chosen = _at_the_wide_gate_and_the_default("association_regress_s1_other_side.json")
+    assert len(chosen) >= sum(is_leader for _, is_leader in wide)  # the leader kept as long as before
 
 
 def test_a_leader_cut_by_the_images_side_is_not_traded_for_a_robot_behind_it():
     # loop_dyn_duckiebots seed 1, recorded: the leader came back into view cut by the image's right side,
     # placed by DOLO at 0.8 m (truly 0.47); a robot 1 m ahead, just beyond it, continued that new track and
     # was confirmed as the leader; the follower sped after it and touched a cone and the leader.
-    data = json.loads((DATA / "association_loop_dyn_s1_cut.json").read_text())
-    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    loose = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.4))
-    assert any(not is_leader for _, is_leader in loose), "the wide gate confirmed the robot behind (the case)"
-    chosen = _replayed(frames, forward, use_motion=True)
-    assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
+    _at_the_wide_gate_and_the_default("association_loop_dyn_s1_cut.json")
 
 
 def test_motion_known_grows_the_gate_more_slowly():
