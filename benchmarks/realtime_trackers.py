@@ -31,12 +31,11 @@ import time
 from pathlib import Path
 
 import cv2
+import msgspec
 import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
-
-import msgspec  # noqa: E402
 
 from shared import keys, schema  # noqa: E402
 from shared.bus import Node  # noqa: E402
