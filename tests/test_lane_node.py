@@ -2,28 +2,23 @@
 
 from __future__ import annotations
 
-import json
 import time
-from pathlib import Path
 
 import cv2
 
 from shared import keys, schema
 from shared.bus import Node
+from tests.lane_frames import DATA, camera_info
+from tests.lane_frames import rows as lane_rows
 from tests.procs import MAIN_PYTHON
-
-DATA = Path(__file__).parent / "data/lane"
 
 
 def test_lane_node_answers_every_frame_with_its_seq(router, spawn):
-    rows = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()]
+    rows = lane_rows()
     row = next(r for r in rows if r["role"] == "stop")
     proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
     bgr = cv2.imread(str(DATA / row["file"]))
-    cam = row["camera"]
-    info = schema.CameraInfo(width=cam["width"], height=cam["height"], K=cam["K"], D=cam["D"],
-                             camera_height_m=cam["camera_height_m"], camera_pitch_rad=cam["camera_pitch_rad"],
-                             camera_forward_m=cam["camera_forward_m"])
+    info = camera_info(row["camera"])
     with Node("test", router.args(), handle_signals=False) as node:
         lanes = node.subscribe(keys.LANE)
         images, infos = node.publisher(keys.CAMERA_IMAGE), node.publisher(keys.CAMERA_INFO)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import time
 from pathlib import Path
 
@@ -12,24 +11,18 @@ import pytest
 from benchmarks import realtime_trackers as bench
 from shared import keys, recording, schema
 from shared.bus import Node
-
-DATA = Path(__file__).parent / "data/lane"
-
-
-def _info(cam: dict, lockstep: bool) -> schema.CameraInfo:
-    return schema.CameraInfo(width=cam["width"], height=cam["height"], K=cam["K"], D=cam["D"],
-                             camera_height_m=cam["camera_height_m"], camera_pitch_rad=cam["camera_pitch_rad"],
-                             camera_forward_m=cam["camera_forward_m"], lockstep=lockstep)
+from tests import lane_frames
 
 
 def _recording(path: Path, with_info: bool = True) -> tuple[Path, int]:
     """What an evaluation records: half-size JPEG frames now and then, a lockstep CameraInfo."""
-    rows = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()][:4]
+    rows = lane_frames.rows()[:4]
     with recording.open_writer(path) as writer:
         if with_info:
-            writer.write(keys.CAMERA_INFO.key(), schema.encode(_info(rows[0]["camera"], lockstep=True)))
+            info = lane_frames.camera_info(rows[0]["camera"], lockstep=True)
+            writer.write(keys.CAMERA_INFO.key(), schema.encode(info))
         for i, row in enumerate(rows):
-            small = cv2.resize(cv2.imread(str(DATA / row["file"])), None, fx=0.5, fy=0.5)
+            small = cv2.resize(cv2.imread(str(lane_frames.DATA / row["file"])), None, fx=0.5, fy=0.5)
             image = schema.Image(seq=10 * i, stamp=i / 3, width=small.shape[1], height=small.shape[0],
                                  encoding="jpeg", data=cv2.imencode(".jpg", small)[1].tobytes())
             writer.write(keys.CAMERA_IMAGE.key(), schema.encode(image))

@@ -3,7 +3,6 @@ LaneEstimates, message for message."""
 
 from __future__ import annotations
 
-import json
 import signal
 import time
 from pathlib import Path
@@ -13,9 +12,10 @@ import msgspec
 
 from shared import keys, recording, schema
 from shared.bus import Node
+from tests.lane_frames import DATA, camera_info
+from tests.lane_frames import rows as lane_rows
 from tests.procs import MAIN_PYTHON, cli
 
-DATA = Path(__file__).parent / "data/lane"
 # Differ from run to run by nature: how long the detector took, and when it published.
 RUN_DEPENDENT = {"processing_ms", "wall_time"}
 
@@ -35,14 +35,8 @@ def _estimates(path: Path) -> dict[int, dict]:
     return out
 
 
-def _info(cam: dict) -> schema.CameraInfo:
-    return schema.CameraInfo(width=cam["width"], height=cam["height"], K=cam["K"], D=cam["D"],
-                             camera_height_m=cam["camera_height_m"], camera_pitch_rad=cam["camera_pitch_rad"],
-                             camera_forward_m=cam["camera_forward_m"])
-
-
 def test_replayed_frames_give_the_recorded_lane_estimates(router, spawn, tmp_path):
-    rows = [json.loads(line) for line in (DATA / "frames.jsonl").read_text().splitlines() if line.strip()]
+    rows = lane_rows()
     episode, again = tmp_path / "episode.mcap", tmp_path / "again.mcap"
     camera_keys = [keys.CAMERA_IMAGE.key(), keys.CAMERA_INFO.key()]
 
@@ -64,7 +58,7 @@ def test_replayed_frames_give_the_recorded_lane_estimates(router, spawn, tmp_pat
             while sent not in answered:
                 assert lane.alive() and time.monotonic() < deadline, lane.output()[-2000:]
                 seq = sent = seq + 1
-                infos.put(_info(row["camera"]))
+                infos.put(camera_info(row["camera"]))
                 images.put(schema.Image(seq=seq, stamp=seq / 30, width=bgr.shape[1], height=bgr.shape[0],
                                         encoding="jpeg", data=data))
                 got = lanes.recv(timeout=2.0)
