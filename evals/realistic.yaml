@@ -2,7 +2,8 @@ name: realistic
 description: >
   A leader that behaves like a robot: it pauses 1 s at every stop line, stops for 2 s about every 12 s and
   changes speed about every 6 s (+/- 40 %), on the six paper maps and four maps of the installed package the
-  planner was never tuned on (4way, TTIC_ripltown, robotarium1, robotarium2). Lockstep, ArUco.
+  planner was never tuned on (4way, TTIC_ripltown, robotarium1, robotarium2), on seeds no tuning used.
+  Lockstep, ArUco.
 defaults:
   route: random:6
   trackers: [aruco]
@@ -19,4 +20,6 @@ defaults:
 matrix:
   maps: [ETH_large_intersect, ETH_small_intersect, loop_dyn_duckiebots, loop_obstacles, regress_4way_adam, udem1,
          4way, TTIC_ripltown, robotarium1, robotarium2]
-  seeds: [0]             # one seed a map: ten episodes of about 5 min each on 2 cores
+  # Three seeds a map that no tuning ever used (the other suites and the benchmarks use 0-2): thirty
+  # episodes of about 5 min each on 2 cores, about 80 min with --jobs 2.
+  seeds: [11, 12, 13]
