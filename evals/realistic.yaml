@@ -17,6 +17,9 @@ defaults:
     stop_duration_s: 2.0
     speed_change_every_s: 6
     speed_jitter: 0.4
+  # The follower obeys the rule too: it stands 1 s at its own stop line (the planner's default is 0,
+  # which keeps the constant-speed suites' figures comparable), then catches the leader up.
+  planner_set: {intersection.pause_s: 1.0}
 matrix:
   maps: [ETH_large_intersect, ETH_small_intersect, loop_dyn_duckiebots, loop_obstacles, regress_4way_adam, udem1,
          4way, TTIC_ripltown, robotarium1, robotarium2]
