@@ -31,7 +31,7 @@ from typing import Optional
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation, iou
-from services.tracker.ego_motion import CameraMotion, EgoMotion, EgoMotionParams, camera_motion
+from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams, camera_motion
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
 from shared import schema

@@ -52,7 +52,8 @@ def test_lane_and_planner_survive_a_flood_count_it_and_keep_answering(router, tm
     pipe = router.pipeline
     procs = {name: pipe.start(name) for name in SERVICES}
     fkeys = flood_keys(SERVICES)
-    assert len(fkeys) == 5, fkeys  # camera image and info, lane, a tracker's target, a detector's objects
+    # camera image and info, our commands (the lane's memory hears them), lane, a tracker's target, a detector's objects
+    assert len(fkeys) == 6, fkeys
     cmds: list[float] = []
     with bus.Node("test-flood", router.args(), handle_signals=False) as node:
         feeder = Feeder(node)
@@ -82,7 +83,8 @@ def test_lane_and_planner_survive_a_flood_count_it_and_keep_answering(router, tm
                 assert proc.alive(), f"{name} died in the flood:\n{proc.output()[-3000:]}"
             assert sent["sent"] == {key: COUNT for key in fkeys}
             expected = expected_counts(SERVICES, sent["sent"])
-            assert expected["lane"] == {keys.CAMERA_IMAGE.key(): COUNT, keys.CAMERA_INFO.key(): COUNT}
+            assert expected["lane"] == {keys.CAMERA_IMAGE.key(): COUNT, keys.CAMERA_INFO.key(): COUNT,
+                                        keys.PLANNER_CMD.key(): COUNT}
             assert len(expected["planner"]) == 4  # lane, target, objects, camera info
             deadline = time.monotonic() + 15
             while (got := counted(SERVICES, before, node.node_stats(), expected)) != expected \

@@ -1,4 +1,4 @@
-"""Our own motion from our commands (services/tracker/ego_motion.py), and the association using it."""
+"""Our own motion from our commands (shared/ego_motion.py), and the association using it."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
-from services.tracker.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
+from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
 from services.tracker.estimator import Estimate
 from services.tracker.node import FrameTracker
 from shared import schema

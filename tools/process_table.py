@@ -50,15 +50,16 @@ PROCESSES: tuple[Process, ...] = (
     Process("sim", "services.sim", env="sim", image="sim",
             doc="gym-duckietown follower camera, scripted leader with an ArUco marker, ground truth",
             publishes=(*CAMERA, "sim.truth", "sim.episode"), subscribes=("planner.cmd",), serves=("sim.control",)),
+    # planner.cmd: our own motion, which moves the markings remembered from earlier frames (services/lane/memory.py).
     Process("lane", "services.lane", doc="yellow/white/red line detection and lane pose",
-            publishes=("lane",), subscribes=CAMERA),
+            publishes=("lane",), subscribes=(*CAMERA, "planner.cmd")),
     Process("aruco", "services.tracker", args=("aruco",), doc="leader pose from its rear ArUco marker",
             node="tracker/aruco", publishes=("tracker.target",), subscribes=CAMERA),
     # Not in the default pipeline: the ArUco tracker alone follows, and two trackers on two cores
     # slow the lockstep sim. `up --services sim,lane,aruco,dolo,planner` runs both.
     Process("dolo", "services.tracker", args=("dolo",), in_default=False,
             doc="leader and obstacles from the DOLO detector (ONNX); the leader by association",
-            # planner.cmd: our own motion, for the association's prediction (services/tracker/ego_motion.py).
+            # planner.cmd: our own motion, for the association's prediction (shared/ego_motion.py).
             node="tracker/dolo", publishes=("tracker.target", "tracker.objects"), subscribes=(*CAMERA, "planner.cmd")),
     # camera.info: the camera's forward offset, which CameraInfo carries; tracker.objects: obstacles ahead.
     Process("planner", "services.planner", doc="state machine, lane following, gap keeping, turns",

@@ -80,3 +80,14 @@ fit:
   min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
   wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way
   wrong_way_range_m: 0.6  # only lines this close count for that test
+
+memory:
+  # Markings remembered from earlier frames, moved by our own motion (memory.py; the node hears the
+  # planner's commands for it, as the DOLO tracker does): the fit then spans the robot, not only
+  # what lies ahead of the camera. Without commands (no planner) the fit has each frame alone.
+  enabled: true
+  keyframe_m: 0.03        # a frame's points are remembered after this much driving since the last ones
+  keep_m: 0.5             # forgotten after this much driving ...
+  keep_s: 3.0             # ... or this long: dead reckoning drifts
+  behind_m: 0.25          # remembered points farther behind the axle than this are not fitted
+  cell_m: 0.03            # one remembered point per marking and cell (the newest)

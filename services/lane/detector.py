@@ -25,7 +25,9 @@ import cv2
 import numpy as np
 
 from services.lane import pose as lane_pose
+from services.lane.memory import MarkingMemory, Markings, MemoryParams
 from shared.camera import Camera
+from shared.ego_motion import CameraMotion
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
 
@@ -81,6 +83,7 @@ class LaneDetector:
         k = self.p["morphology"]["kernel_px"]
         self.kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))
         self._camera_key = None
+        self.memory = MarkingMemory(MemoryParams.from_dict(self.p.get("memory", {})))
 
     def geometry(self, camera: Camera, width: int, height: int) -> tuple[Camera, float, int]:
         """For a ``width`` x ``height`` frame from ``camera``: the processing camera
@@ -95,7 +98,10 @@ class LaneDetector:
             self._camera_key, self._small, self._scale, self._crop = key, small, s, crop
         return self._small, self._scale, self._crop
 
-    def detect(self, bgr: np.ndarray, camera: Camera) -> Detection:
+    def detect(self, bgr: np.ndarray, camera: Camera, motion: Optional[CameraMotion] = None,
+               dt: float = 0.0) -> Detection:
+        """One frame. ``motion``: the axle's motion since the last frame (shared/ego_motion.py), which
+        moves the remembered markings (memory.py); None forgets them, and the fit has this frame alone."""
         t0 = time.perf_counter()
         p = self.p
         h, w = bgr.shape[:2]
@@ -120,7 +126,16 @@ class LaneDetector:
         seg_a = np.concatenate((yground[:, 0], wground[:, 0]))
         seg_b = np.concatenate((yground[:, 1], wground[:, 1]))
         seg_off = np.concatenate((np.full(len(yground), yoff), woff[:len(wground)]))
-        fitted = lane_pose.fit_lane(points, offsets, kinds, seg_a, seg_b, seg_off, road_fraction, p["fit"], p["lane"])
+        seen = Markings(points, offsets, kinds, seg_a, seg_b, seg_off)
+        recalled = self._recall(motion, dt, cam, crop)
+        used = seen.joined(recalled)
+        fitted = lane_pose.fit_lane(used.points, used.offsets, used.kinds, used.seg_a, used.seg_b, used.seg_off,
+                                    road_fraction, p["fit"], p["lane"], min_x=-self.memory.params.behind_m
+                                    if len(recalled) else 0.0)
+        fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
+        fitted.remembered_points = len(recalled)
+        if self.memory.params.enabled:
+            self.memory.add(seen)
         rseg, stop = self._red(red, cam, offset, fitted, s)
 
         back = 1.0 / s  # processing pixels -> input pixels
@@ -131,6 +146,19 @@ class LaneDetector:
         )
         det.processing_ms = (time.perf_counter() - t0) * 1000.0
         return det
+
+    def _recall(self, motion: Optional[CameraMotion], dt: float, cam: Camera, crop: int) -> Markings:
+        """The remembered markings out of this frame's view, moved by ``motion``."""
+        if not self.memory.params.enabled:
+            return Markings.empty()
+        self.memory.move(motion, dt)
+
+        def in_view(ground: np.ndarray) -> np.ndarray:
+            px = cam.to_image(ground)
+            ahead = ground[:, 0] > cam.forward_m
+            return ahead & (px[:, 0] >= 0) & (px[:, 0] < cam.width) & (px[:, 1] >= crop) & (px[:, 1] < cam.height)
+
+        return self.memory.recall(in_view)
 
     # --- yellow: dash centres P_i -----------------------------------------------
 

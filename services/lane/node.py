@@ -5,6 +5,9 @@
 ``FrameLane`` turns messages into LaneEstimates with no bus (tests drive it
 directly); ``run`` only moves messages between it and Zenoh. Frames arrive
 latest-only, so a slow detector skips frames rather than falling behind.
+It hears our own commands (planner.cmd) too: dead-reckoned, they move the
+markings remembered from earlier frames (memory.py). With no planner on the
+bus, each frame is fitted alone.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from shared import keys, schema
 from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
 from shared.camera import Camera
+from shared.ego_motion import EgoMotion, EgoMotionParams
 from shared.images import FrameError, to_bgr
 
 
@@ -42,17 +46,29 @@ def to_estimate(det: Detection, image: schema.Image, ms: float) -> schema.LaneEs
 class FrameLane:
     """Messages to LaneEstimates: keeps the camera model and the detector."""
 
-    def __init__(self, params: dict, log: Optional[logging.Logger] = None):
+    def __init__(self, params: dict, log: Optional[logging.Logger] = None, clock=time.time):
         self.detector = LaneDetector(params)
         self.camera: Optional[Camera] = None
         self.log = log or logging.getLogger("duckiefollow.lane")
         self._warned: set[str] = set()
+        # The lane's ground points are in the axle's frame, so the motion is the axle's.
+        self.ego = EgoMotion(EgoMotionParams(camera_forward_m=0.0))
+        self._clock = clock  # wall time, for the age of the last command
+        self._last_stamp: Optional[float] = None
 
     def on_camera_info(self, info: schema.CameraInfo) -> None:
         self.camera = Camera.from_info(info)
 
+    def on_command(self, command: schema.Command) -> None:
+        """A command on planner.cmd: what our wheels do next, for the marking memory."""
+        self.ego.on_command(command.linear_mps, command.angular_radps, self._clock())
+
     def on_image(self, image: schema.Image) -> schema.LaneEstimate:
         start = time.perf_counter()
+        # Every frame steps the dead reckoning, used or not, so the next frame's motion starts from this one.
+        motion = self.ego.step(image.stamp, self._clock())
+        dt = image.stamp - self._last_stamp if self._last_stamp is not None else 0.0
+        self._last_stamp = image.stamp
         if self.camera is None:
             return self._nothing(image, "no_camera_info", start,
                                  "no CameraInfo yet: publishing valid=false until it comes")
@@ -60,7 +76,7 @@ class FrameLane:
             bgr = to_bgr(image)
         except (FrameError, ValueError) as err:
             return self._nothing(image, "bad_frame", start, f"{err} (further bad frames are not logged)")
-        det = self.detector.detect(bgr, self.camera)
+        det = self.detector.detect(bgr, self.camera, motion, dt)
         return to_estimate(det, image, (time.perf_counter() - start) * 1000.0)
 
     def _nothing(self, image, status, start, warning) -> schema.LaneEstimate:
@@ -74,7 +90,7 @@ class FrameLane:
 def run(node: Node, lane: FrameLane) -> None:
     out = node.publisher(keys.LANE)
     node.log.info("lane detector up: %s -> %s", keys.CAMERA_IMAGE.key(node.robot), out.key)
-    serve_camera(node, lane.on_camera_info, lane.on_image, out)
+    serve_camera(node, lane.on_camera_info, lane.on_image, out, also={keys.PLANNER_CMD: lane.on_command})
 
 
 def main(argv=None) -> int:

@@ -34,6 +34,7 @@ class LanePose:
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     yellow_points: int = 0
     white_points: int = 0
+    remembered_points: int = 0  # of the points fitted, remembered from earlier frames (memory.py)
 
 
 def _to_lane(q: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -94,11 +95,12 @@ def vote(seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray, weight: np.n
 
 def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
              seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray,
-             road_fraction: float, fp: dict, lane: dict) -> LanePose:
+             road_fraction: float, fp: dict, lane: dict, min_x: float = 0.0) -> LanePose:
     """The lane pose from (N, 2) ground points with their markings' offsets and
-    kinds, started from the vote of (S, 2) ground segments a -> b."""
+    kinds, started from the vote of (S, 2) ground segments a -> b. Points behind
+    ``min_x`` (axle frame) are not used: only remembered ones can lie behind 0."""
     n_y, n_w = int((kinds == YELLOW).sum()), int((kinds == WHITE).sum())
-    near = (points[:, 0] > 0) & (points[:, 0] <= fp["max_point_distance_m"]) if len(points) else np.zeros(0, bool)
+    near = (points[:, 0] > min_x) & (points[:, 0] <= fp["max_point_distance_m"]) if len(points) else np.zeros(0, bool)
     q, o, kind = points[near], offsets[near], kinds[near]
     none = LanePose(False, "no_lines", yellow_points=n_y, white_points=n_w, inliers=np.zeros(len(points), bool))
     if road_fraction < fp["min_road_fraction"]:

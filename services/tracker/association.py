@@ -53,7 +53,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from services.tracker.ego_motion import CameraMotion
+from shared.ego_motion import CameraMotion
 from services.tracker.estimator import float_group
 
 

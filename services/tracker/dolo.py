@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
-from services.tracker.ego_motion import CameraMotion
+from shared.ego_motion import CameraMotion
 from services.tracker.estimator import Estimate, Uncertainty
 from services.tracker.threads import Threads
 from shared import schema

@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Optional
 
 from services.tracker import modes
-from services.tracker.ego_motion import EgoMotion
+from shared.ego_motion import EgoMotion
 from services.tracker.estimator import Estimator
 from shared import keys, schema
 from shared import params as params_mod

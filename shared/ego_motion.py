@@ -1,12 +1,14 @@
 """Our own motion between two frames, dead-reckoned from the planner's commands.
 
-The association (association.py) predicts where the leader will be in the camera's frame. Without
-knowing how we moved, a prediction made before a bend is wrong by our own turning: 4 rad/s for
-0.3 s swings a robot 0.5 m ahead by 0.6 m sideways, so the gate had to grow at 0.8 m/s while the
-leader was unseen, wide enough to take another robot in the oncoming lane for it
-(loop_dyn_duckiebots). The commands that moved us are on the bus (planner.cmd), and the planner
-dead-reckons them already: the same odometry (shared/odometry.py) and the same robot response
-(shared/contract.py FOLLOWER_RESPONSE) give the camera's motion from one frame to the next.
+The tracker's association (services/tracker/association.py) and the lane's marking memory
+(services/lane/memory.py) both need how we moved between frames. The association predicts where
+the leader will be in the camera's frame. Without knowing how we moved, a prediction made before a
+bend is wrong by our own turning: 4 rad/s for 0.3 s swings a robot 0.5 m ahead by 0.6 m sideways,
+so the gate had to grow at 0.8 m/s while the leader was unseen, wide enough to take another robot
+in the oncoming lane for it (loop_dyn_duckiebots). The commands that moved us are on the bus
+(planner.cmd), and the planner dead-reckons them already: the same odometry (shared/odometry.py)
+and the same robot response (shared/contract.py FOLLOWER_RESPONSE) give the camera's motion from
+one frame to the next. With ``camera_forward_m`` 0 it is the axle's motion.
 
 Each frame the odometry advances, by the time since the last frame, with the latest command heard
 (the one the robot is acting on; a command in flight acts after the response's dead time). No
