@@ -31,10 +31,10 @@ from typing import Optional
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation, iou
-from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams, camera_motion
 from services.tracker.node import DEFAULTS
 from shared import params as params_mod
 from shared import schema
+from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams, camera_motion
 from shared.odometry import Pose
 from tools.eval import episode as episode_mod
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
-from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
 from services.tracker.estimator import Estimate
 from services.tracker.node import FrameTracker
 from shared import schema
 from shared.contract import RobotResponse
+from shared.ego_motion import CameraMotion, EgoMotion, EgoMotionParams
 from tests.test_tracker_dolo import robot, seen_for_a_lock
 
 DATA = Path(__file__).parent / "data"

@@ -53,8 +53,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from shared.ego_motion import CameraMotion
 from services.tracker.estimator import float_group
+from shared.ego_motion import CameraMotion
 
 
 @dataclass(frozen=True)

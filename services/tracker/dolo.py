@@ -29,12 +29,12 @@ import cv2
 import numpy as np
 
 from services.tracker.association import AssociationParams, Candidate, LeaderAssociation
-from shared.ego_motion import CameraMotion
 from services.tracker.estimator import Estimate, Uncertainty
 from services.tracker.threads import Threads
 from shared import schema
 from shared.camera import Camera
 from shared.contract import LEADER_BODY, LeaderBody
+from shared.ego_motion import CameraMotion
 
 REPO = Path(__file__).resolve().parents[2]
 

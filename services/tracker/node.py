@@ -22,12 +22,12 @@ from pathlib import Path
 from typing import Optional
 
 from services.tracker import modes
-from shared.ego_motion import EgoMotion
 from services.tracker.estimator import Estimator
 from shared import keys, schema
 from shared import params as params_mod
 from shared.bus import Node, add_bus_args, serve_camera, setup_logging
 from shared.camera import Camera
+from shared.ego_motion import EgoMotion
 from shared.images import FrameError, to_bgr
 
 DEFAULTS = Path(__file__).with_name("defaults.yaml")
