@@ -127,15 +127,8 @@ class LaneDetector:
         seg_b = np.concatenate((yground[:, 1], wground[:, 1]))
         seg_off = np.concatenate((np.full(len(yground), yoff), woff[:len(wground)]))
         seen = Markings(points, offsets, kinds, seg_a, seg_b, seg_off)
-        recalled = self._recall(motion, dt, cam, crop)
-        used = seen.joined(recalled)
-        fitted = lane_pose.fit_lane(used.points, used.offsets, used.kinds, used.seg_a, used.seg_b, used.seg_off,
-                                    road_fraction, p["fit"], p["lane"], min_x=-self.memory.params.behind_m
-                                    if len(recalled) else 0.0)
-        fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
-        fitted.remembered_points = len(recalled)
-        if self.memory.params.enabled:
-            self.memory.add(seen)
+        fitted = self._fit(seen, self._recall(motion, dt, cam, crop), road_fraction)
+        self._remember(seen, fitted)
         rseg, stop = self._red(red, cam, offset, fitted, s)
 
         back = 1.0 / s  # processing pixels -> input pixels
@@ -146,6 +139,22 @@ class LaneDetector:
         )
         det.processing_ms = (time.perf_counter() - t0) * 1000.0
         return det
+
+    def _fit(self, seen: Markings, recalled: Markings, road_fraction: float) -> lane_pose.LanePose:
+        """The lane fit over this frame's markings and the recalled ones (behind the robot too)."""
+        used = seen.joined(recalled)
+        fitted = lane_pose.fit_lane(used.points, used.offsets, used.kinds, used.seg_a, used.seg_b, used.seg_off,
+                                    road_fraction, self.p["fit"], self.p["lane"],
+                                    min_x=-self.memory.params.behind_m if len(recalled) else 0.0)
+        fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
+        fitted.remembered_points = len(recalled)
+        return fitted
+
+    def _remember(self, seen: Markings, fitted: lane_pose.LanePose) -> None:
+        """This frame's points its fit explains, not a cross street's lines; nothing from a frame with no
+        estimate. Remembering every point measured worse on curve and intersection tiles (docs/lane.md)."""
+        if self.memory.params.enabled and fitted.valid:
+            self.memory.add(seen.subset(fitted.inliers))
 
     def _recall(self, motion: Optional[CameraMotion], dt: float, cam: Camera, crop: int) -> Markings:
         """The remembered markings out of this frame's view, moved by ``motion``."""

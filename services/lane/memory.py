@@ -9,6 +9,8 @@ each frame's ground points are kept, moved by the motion dead-reckoned from our 
 (shared/ego_motion.py), and those the camera can no longer see are fitted together with what it
 sees now: the fit then spans the robot instead of starting ahead of it.
 
+- Only a frame's points that its lane fit explains are remembered: not a cross street's lines,
+  not a frame with no estimate.
 - A frame's points are remembered when we have driven ``keyframe_m`` since the last ones: a
   robot standing still adds nothing twice.
 - Points are forgotten after ``keep_m`` of driving or ``keep_s``: dead reckoning drifts.
@@ -69,6 +71,11 @@ class Markings:
 
     def __len__(self) -> int:
         return len(self.points)
+
+    def subset(self, keep: np.ndarray) -> "Markings":
+        """These points where ``keep``; the segments stay (they only start the fit)."""
+        return Markings(self.points[keep], self.offsets[keep], self.kinds[keep], self.seg_a, self.seg_b,
+                        self.seg_off)
 
     def joined(self, other: "Markings") -> "Markings":
         return Markings(np.concatenate((self.points, other.points)), np.concatenate((self.offsets, other.offsets)),
