@@ -76,6 +76,10 @@ fit:
   curvature_starts: [0.0]
   curvature_prior: 0.05   # pull towards a straight road, in metres of residual per 1/m of curvature
   max_curvature: 6.0      # 1/m; the sim's tightest lane bends at r = 0.175 m
+  # With remembered points behind the robot (memory), the road behind gets a curvature of its own and
+  # the fit starts from these (ahead, behind) pairs: straight; a right (r 0.183 m) or left (0.428 m)
+  # bend beginning here, ending here, or all round.
+  bend_starts: [[0, 0], [-5.46, 0], [2.34, 0], [0, -5.46], [0, 2.34], [-5.46, -5.46], [2.34, 2.34]]
   min_points: 3           # fewer inlier points than this: no estimate
   min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
   wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way
@@ -91,3 +95,6 @@ memory:
   keep_s: 3.0             # ... or this long: dead reckoning drifts
   behind_m: 0.25          # remembered points farther behind the axle than this are not fitted
   cell_m: 0.03            # one remembered point per marking and cell (the newest)
+  weight: 0.6             # a remembered point's weight in the fit, against one seen now
+  min_yellow: 3           # with this many yellow dashes seen now (within fit.max_point_distance_m) ...
+  min_yellow_explained: 0.3  # ... a fit explaining fewer of them is no estimate (status unexplained)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -44,8 +45,10 @@ def _to_lane(q: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _residuals(q, o, x) -> np.ndarray:
-    k = x[2]
     p = _to_lane(q, x)
+    # x[3], when there: the curvature behind the foot point (remembered markings, memory.py), so a
+    # bend can begin or end where the robot is: the straight behind it and the arc ahead, or the reverse.
+    k = x[2] if len(x) == 3 else np.where(p[:, 0] >= 0.0, x[2], x[3])
     r = (p[:, 1] - 0.5 * k * (p ** 2).sum(axis=1)) - (o - 0.5 * k * o ** 2)
     # Divide by the gradient's norm so residuals are (nearly) metres off the arc.
     grad = np.hypot(k * p[:, 0], 1.0 - k * p[:, 1])
@@ -58,17 +61,20 @@ def _solve(q, o, w, x, fp, iterations=6) -> np.ndarray:
         r = _residuals(q, o, x)
         huber = np.minimum(1.0, fp["huber_m"] / np.maximum(np.abs(r), 1e-9))
         sw = np.sqrt(w * huber)
-        J = np.empty((len(q), 3))
-        for j, h in enumerate((1e-4, 1e-4, 1e-3)):
-            dx = np.zeros(3)
+        n = len(x)
+        J = np.empty((len(q), n))
+        for j, h in enumerate((1e-4, 1e-4, 1e-3, 1e-3)[:n]):
+            dx = np.zeros(n)
             dx[j] = h
             J[:, j] = (_residuals(q, o, x + dx) - r) / h
-        A = np.vstack((J * sw[:, None], [0.0, 0.0, prior]))
-        bvec = np.concatenate((-r * sw, [-prior * x[2]]))
+        pull = np.zeros((n - 2, n))  # each curvature pulled towards a straight road
+        pull[np.arange(n - 2), np.arange(2, n)] = prior
+        A = np.vstack((J * sw[:, None], pull))
+        bvec = np.concatenate((-r * sw, -prior * x[2:]))
         step, *_ = np.linalg.lstsq(A, bvec, rcond=None)
         x = x + step
         x[1] = (x[1] + math.pi) % (2 * math.pi) - math.pi
-        x[2] = float(np.clip(x[2], -fp["max_curvature"], fp["max_curvature"]))
+        x[2:] = np.clip(x[2:], -fp["max_curvature"], fp["max_curvature"])
         if np.abs(step[:2]).max() < 1e-5:
             break
     return x
@@ -95,10 +101,12 @@ def vote(seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray, weight: np.n
 
 def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
              seg_a: np.ndarray, seg_b: np.ndarray, seg_off: np.ndarray,
-             road_fraction: float, fp: dict, lane: dict, min_x: float = 0.0) -> LanePose:
+             road_fraction: float, fp: dict, lane: dict, min_x: float = 0.0,
+             weights: Optional[np.ndarray] = None) -> LanePose:
     """The lane pose from (N, 2) ground points with their markings' offsets and
     kinds, started from the vote of (S, 2) ground segments a -> b. Points behind
-    ``min_x`` (axle frame) are not used: only remembered ones can lie behind 0."""
+    ``min_x`` (axle frame) are not used: only remembered ones can lie behind 0.
+    ``weights``: each point's weight in the fit, on top of its distance's and kind's."""
     n_y, n_w = int((kinds == YELLOW).sum()), int((kinds == WHITE).sum())
     near = (points[:, 0] > min_x) & (points[:, 0] <= fp["max_point_distance_m"]) if len(points) else np.zeros(0, bool)
     q, o, kind = points[near], offsets[near], kinds[near]
@@ -108,7 +116,8 @@ def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
         return none
     if len(q) < fp["min_points"] or len(seg_a) == 0:
         return none
-    fitted = _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none)
+    extra = np.ones(len(q)) if weights is None else np.asarray(weights, float)[near]
+    fitted = _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind=min_x < 0.0, extra=extra)
     if not fitted.valid or fitted.inliers.sum() < 0.5 * len(q):
         # Facing the other way puts the yellow line on our right, the white on our left,
         # and no pose in our lane explains most of what we see.
@@ -125,28 +134,33 @@ def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
     return fitted
 
 
-def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none) -> LanePose:
-    """Vote, then robust refinement; ``none`` (invalid) when the points do not agree."""
+def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False,
+         extra: Optional[np.ndarray] = None) -> LanePose:
+    """Vote, then robust refinement; ``none`` (invalid) when the points do not agree. ``behind``:
+    remembered points lie behind the robot, and the road there gets a curvature of its own."""
     mid_x = (seg_a[:, 0] + seg_b[:, 0]) / 2
     seg_w = np.linalg.norm(seg_b - seg_a, axis=1) / (1.0 + (mid_x / fp["near_scale_m"]) ** 2)
     seg_w = np.where(mid_x <= fp["max_point_distance_m"], seg_w, 0.0)
     x = vote(seg_a, seg_b, seg_off, seg_w, fp)
     if x is None:
         return none
-    w = 1.0 / (1.0 + (q[:, 0] / fp["near_scale_m"]) ** 2)
+    w = 1.0 / (1.0 + (q[:, 0] / fp["near_scale_m"]) ** 2) * (1.0 if extra is None else extra)
     w = np.where(kind == YELLOW, w * fp["yellow_weight"], w)
     # Straight-road votes miss on curves, so try each curvature the map has and keep
     # the fit that explains the most points (a truncated-square robust cost).
+    # With the road behind the robot in view too (remembered), a bend can start or end under it:
+    # start from each pair of (ahead, behind) curvatures the map has.
+    starts = fp["bend_starts"] if behind else [[k0] for k0 in fp["curvature_starts"]]
     best = None
-    for k0 in fp["curvature_starts"]:
-        xk = np.array([x[0], x[1], k0])
+    for ks in starts:
+        xk = np.array([x[0], x[1], *ks], dtype=float)
         for gate in fp["gates_m"]:
             keep = np.abs(_residuals(q, o, xk)) <= gate
             if keep.sum() < fp["min_points"]:
                 break
             xk = _solve(q[keep], o[keep], w[keep], xk, fp)
         r = _residuals(q, o, xk)
-        cost = float(np.sum(w * np.minimum(r ** 2, fp["gate_m"] ** 2)))
+        cost = float(np.sum(w * np.minimum(r ** 2, fp["gate_m"] ** 2)) + np.sum((fp["curvature_prior"] * xk[2:]) ** 2))
         if best is None or cost < best[0]:
             best = (cost, xk, r)
     _, x, r = best

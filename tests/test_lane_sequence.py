@@ -1,0 +1,80 @@
+"""The lane detector over a real drive through a bend, with and without its marking memory.
+
+tests/data/lane_sequence (tests/make_lane_sequence_fixture.py): every other frame of the real sim's
+autopilot driving udem1's first left bend (frames 70-200 of benchmarks/capture_lane_sequences.py's
+udem1), with the truth and the commands between frames. The
+detector is fed them in order with the motion dead-reckoned from those commands, as the lane node does
+with the planner's.
+"""
+
+import json
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import cv2
+import numpy as np
+import pytest
+
+from services.lane.detector import DEFAULTS, LaneDetector
+from shared.camera import Camera
+from shared.contract import FOLLOWER_RESPONSE
+from shared.ego_motion import camera_motion
+from shared.odometry import Actuator, Odometry, Pose
+from shared.params import load_params
+
+DATA = Path(__file__).parent / "data" / "lane_sequence"
+
+
+def drive(memory: bool) -> list[tuple[dict, object]]:
+    meta = json.loads((DATA / "meta.json").read_text())
+    camera = Camera.from_info(SimpleNamespace(**meta["camera"]))
+    detector = LaneDetector(load_params(DEFAULTS, sets=[f"memory.enabled={str(memory).lower()}"]))
+    r = FOLLOWER_RESPONSE  # the robot's response to a command, as the lane node's dead reckoning has it
+    odometry, motion, out = Odometry(Actuator(r.delay_s, r.tau_v_s, r.tau_w_s)), None, []
+    for line in (DATA / "frames.jsonl").read_text().splitlines():
+        row = json.loads(line)
+        frame = np.zeros((row["height"], row["width"], 3), np.uint8)  # the rows above the crop are not stored
+        frame[row["crop_row"]:] = cv2.imread(str(DATA / row["file"]))
+        out.append((row, detector.detect(frame, camera, motion, dt=sum(c[2] for c in row["commands"])).pose))
+        # The commands between this kept frame and the next move the robot to where the next is seen.
+        p = odometry.pose
+        before = Pose(p.x, p.y, p.theta)
+        for linear, angular, dt in row["commands"]:
+            odometry.advance(linear, angular, dt)
+        motion = camera_motion(before, odometry.pose, camera_forward_m=0.0)  # the axle's motion
+    return out
+
+
+def curve_errors(results) -> tuple[float, np.ndarray]:
+    """On the curve tiles: the share of frames with an estimate, and (lateral m, heading deg) errors."""
+    curve = [(row, pose) for row, pose in results if row["tile_kind"].startswith("curve")]
+    errors = np.array([(abs(p.lateral_m - r["lane_offset_m"]),
+                        abs(math.degrees(math.remainder(p.heading_rad - r["lane_heading_rad"], math.tau))))
+                       for r, p in curve if p.valid]).reshape(-1, 2)
+    return len(errors) / len(curve), errors
+
+
+@pytest.fixture(scope="module")
+def with_memory():
+    return drive(memory=True)
+
+
+def test_the_memory_gives_curves_an_estimate_and_the_right_heading(with_memory):
+    share, errors = curve_errors(with_memory)
+    # Measured: 90 % of the curve frames, 4.5 deg and 1.2 cm median (each frame alone: 17.0 deg, 3.7 cm).
+    assert share >= 0.85, f"estimates on {share:.0%} of the curve frames"
+    assert np.median(errors[:, 1]) <= 7.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
+    assert np.median(errors[:, 0]) <= 0.02, f"median lateral error {100 * np.median(errors[:, 0]):.1f} cm"
+
+
+def test_without_the_memory_the_same_bends_are_read_badly(with_memory):
+    """The fixture is a hard case: each frame alone sees the bend ahead and misreads where on it we are."""
+    _, errors = curve_errors(drive(memory=False))
+    assert np.median(errors[:, 1]) > 10.0
+    assert np.median(errors[:, 1]) > 2 * np.median(curve_errors(with_memory)[1][:, 1])
+
+
+def test_remembered_points_are_used_and_frames_without_motion_fit_alone(with_memory):
+    assert with_memory[0][1].remembered_points == 0  # nothing heard yet: the first frame is alone
+    assert sum(pose.remembered_points > 0 for _, pose in with_memory) >= 0.9 * len(with_memory)
