@@ -256,7 +256,7 @@ class LaneEstimate(Stamped, kw_only=True):
     """
 
     valid: bool
-    status: str = "ok"  # ok | one_line | no_lines | off_road | wrong_way | unexplained
+    status: str = "ok"  # ok | one_line | no_lines | off_road | wrong_way
     lateral_offset_m: float = 0.0
     heading_rad: float = 0.0
     confidence: Unit = 0.0

@@ -141,27 +141,28 @@ class LaneDetector:
         return det
 
     def _fit(self, seen: Markings, recalled: Markings, road_fraction: float) -> lane_pose.LanePose:
-        """The lane fit over this frame's markings and the recalled ones (behind the robot too)."""
-        used = seen.joined(recalled)
-        fitted = lane_pose.fit_lane(used.points, used.offsets, used.kinds, used.seg_a, used.seg_b, used.seg_off,
-                                    road_fraction, self.p["fit"], self.p["lane"],
-                                    min_x=-self.memory.params.behind_m if len(recalled) else 0.0,
-                                    weights=np.concatenate((np.ones(len(seen)),
-                                                            np.full(len(recalled), self.memory.params.weight))))
-        fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
-        fitted.remembered_points = len(recalled)
-        if fitted.valid and len(recalled):
-            # The remembered road must not overrule the yellow dashes seen now: on a sharp right bend the
-            # fit can keep the straight behind us and leave the arc ahead out, and a confident wrong
-            # heading turned the follower round (ETH_small_intersect seed 2). Say so instead.
-            near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= self.p["fit"]["max_point_distance_m"])
+        """The lane fit over this frame's markings and the recalled ones (behind the robot too). The
+        remembered road must not overrule the yellow dashes seen now: on a sharp right bend the fit could
+        keep the straight behind us and leave the arc ahead out, and a confident wrong heading turned the
+        follower round (ETH_small_intersect seed 2). Such a memory is forgotten and the frame fitted alone."""
+        fp, mp = self.p["fit"], self.memory.params
+
+        def fit(m: Markings, weights=None) -> lane_pose.LanePose:
+            fitted = lane_pose.fit_lane(m.points, m.offsets, m.kinds, m.seg_a, m.seg_b, m.seg_off, road_fraction,
+                                        fp, self.p["lane"], min_x=-mp.behind_m if len(m) > len(seen) else 0.0,
+                                        weights=weights)
+            fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
+            fitted.remembered_points = len(m) - len(seen)
+            return fitted
+
+        if len(recalled):
+            fitted = fit(seen.joined(recalled), np.concatenate((np.ones(len(seen)), np.full(len(recalled), mp.weight))))
+            near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
             yellow = near & (seen.kinds == lane_pose.YELLOW)
-            mp = self.memory.params
-            if yellow.sum() >= mp.min_yellow and fitted.inliers[yellow].mean() < mp.min_yellow_explained:
-                return lane_pose.LanePose(False, "unexplained", inliers=np.zeros(len(seen), bool),
-                                          yellow_points=fitted.yellow_points, white_points=fitted.white_points,
-                                          remembered_points=len(recalled))
-        return fitted
+            if not fitted.valid or yellow.sum() < mp.min_yellow or fitted.inliers[yellow].mean() >= mp.min_yellow_explained:
+                return fitted
+            self.memory.clear()
+        return fit(seen)
 
     def _remember(self, seen: Markings, fitted: lane_pose.LanePose) -> None:
         """This frame's points its fit explains, not a cross street's lines; nothing from a frame with no
