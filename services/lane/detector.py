@@ -159,7 +159,8 @@ class LaneDetector:
             fitted = fit(seen.joined(recalled), np.concatenate((np.ones(len(seen)), np.full(len(recalled), mp.weight))))
             near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
             yellow = near & (seen.kinds == lane_pose.YELLOW)
-            if not fitted.valid or yellow.sum() < mp.min_yellow or fitted.inliers[yellow].mean() >= mp.min_yellow_explained:
+            explained = fitted.inliers[yellow].mean() if yellow.sum() >= mp.min_yellow else 1.0
+            if not fitted.valid or explained >= mp.min_yellow_explained:
                 return fitted
             self.memory.clear()
         return fit(seen)
