@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from tools.eval import suite as suite_mod
-from tools.eval.runner import planner_arguments, sim_arguments
+from tools.eval.runner import lane_arguments, planner_arguments, sim_arguments
 
 
 def write(tmp_path: Path, text: str) -> str:
@@ -96,7 +96,7 @@ def test_an_episode_spec_becomes_the_sims_and_planners_command_lines(tmp_path):
     s = suite_mod.load(write(tmp_path, """
 matrix: {maps: [udem1]}
 defaults: {clock: realtime, leader: {stop_every_s: 12}, sim_set: {domain_rand: true}, policy: fuse,
-           planner_set: {gap.target_m: 0.5}, gap_m: 0.4}
+           planner_set: {gap.target_m: 0.5}, lane_set: {memory.enabled: false}, gap_m: 0.4}
 """))
     spec = s.episodes[0]
     args = sim_arguments(spec, tmp_path / "summary.json", spec["route"], 100)
@@ -104,6 +104,7 @@ defaults: {clock: realtime, leader: {stop_every_s: 12}, sim_set: {domain_rand: t
     assert "--map udem1 --seed 0 --route random:6 --max-frames 100 --clock realtime --rate 30.0" in text
     assert "--gap 0.4" in text and "--set leader.stop_every_s=12" in text and "--set domain_rand=True" in text
     assert planner_arguments(spec) == ["--policy", "fuse", "--set", "gap.target_m=0.5"]
+    assert lane_arguments(spec) == ["--set", "memory.enabled=false"]
 
 
 def test_an_episode_counts_as_finished_only_scored_without_error_and_with_the_same_spec(tmp_path):

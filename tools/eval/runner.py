@@ -137,8 +137,18 @@ def sim_arguments(spec: dict, summary: Path, route: str, max_frames: int) -> lis
 
 def planner_arguments(spec: dict) -> list[str]:
     args = ["--policy", spec["policy"]] if spec.get("policy") else []
-    for key, value in spec["planner_set"].items():
-        args += ["--set", f"{key}={value}"]
+    return args + _sets(spec["planner_set"])
+
+
+def lane_arguments(spec: dict) -> list[str]:
+    return _sets(spec["lane_set"])
+
+
+def _sets(values: dict) -> list[str]:
+    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (booleans as YAML spells them)."""
+    args: list[str] = []
+    for key, value in values.items():
+        args += ["--set", f"{key}={str(value).lower() if isinstance(value, bool) else value}"]
     return args
 
 
@@ -163,7 +173,8 @@ def _attempt(spec: dict, folder: Path, route: str, max_frames: int) -> dict:
             recording = folder / episode_files.RECORDING
             with BusRecorder(pipe.bus_args(), recording, pipe.robot, spec["frames"], meta) as rec:
                 pipe.start_services(services, extra={"sim": sim_arguments(spec, summary, route, max_frames),
-                                                     "planner": planner_arguments(spec)})
+                                                     "planner": planner_arguments(spec),
+                                                     "lane": lane_arguments(spec)})
                 try:
                     info["sim_exit"] = pipe.children["sim"].wait(max(1.0, float(spec["timeout_s"])))
                 except subprocess.TimeoutExpired:

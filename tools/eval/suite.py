@@ -49,6 +49,7 @@ DEFAULTS: dict[str, Any] = {
     "leader": {},  # e.g. {speed_mps: 0.2, stop_line_pause_s: 1.0, stop_every_s: 12, speed_change_every_s: 6}
     "sim_set": {},  # any other sim parameter, KEY: VALUE as --set KEY=VALUE
     "planner_set": {},  # planner parameters, as --set KEY=VALUE
+    "lane_set": {},  # lane service parameters, as --set KEY=VALUE (e.g. memory.enabled: false)
     # camera frames recorded: every Nth seq (0: none), resized by scale, as JPEG of quality
     "frames": {"every": 10, "scale": 0.5, "quality": 80},
     "id": None,
@@ -146,7 +147,7 @@ def _merge(base: dict, over: dict, where: str) -> dict:
     _only(over, set(DEFAULTS), where)
     out = copy.deepcopy(base)
     for key, value in over.items():
-        if key in ("leader", "sim_set", "planner_set", "frames") and isinstance(value, dict):
+        if key in ("leader", "sim_set", "planner_set", "lane_set", "frames") and isinstance(value, dict):
             out[key] = {**out[key], **value}
         else:
             out[key] = value
