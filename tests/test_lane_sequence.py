@@ -62,10 +62,10 @@ def with_memory():
 
 def test_the_memory_gives_curves_an_estimate_and_the_right_heading(with_memory):
     share, errors = curve_errors(with_memory)
-    # Measured: 9.0 deg and 1.2 cm median (each frame alone: 17.0 deg, 3.7 cm). The bend's first frames
-    # drop the memory where it leaves the arc ahead unexplained, and start it again.
+    # Measured: 6.3 deg and 1.2 cm median (each frame alone: 17.0 deg, 3.7 cm). A few of the bend's first
+    # frames are fitted alone, where the memory left the arc ahead unexplained.
     assert share >= 0.85, f"estimates on {share:.0%} of the curve frames"
-    assert np.median(errors[:, 1]) <= 10.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
+    assert np.median(errors[:, 1]) <= 9.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
     assert np.median(errors[:, 0]) <= 0.02, f"median lateral error {100 * np.median(errors[:, 0]):.1f} cm"
 
 
@@ -78,4 +78,5 @@ def test_without_the_memory_the_same_bends_are_read_badly(with_memory):
 
 def test_remembered_points_are_used_and_frames_without_motion_fit_alone(with_memory):
     assert with_memory[0][1].remembered_points == 0  # nothing heard yet: the first frame is alone
-    assert sum(pose.remembered_points > 0 for _, pose in with_memory) >= 0.9 * len(with_memory)
+    # Most frames fit with the memory; the rest alone, where it left the yellow dashes seen then unexplained.
+    assert sum(pose.remembered_points > 0 for _, pose in with_memory) >= 0.8 * len(with_memory)

@@ -97,4 +97,4 @@ memory:
   cell_m: 0.03            # one remembered point per marking and cell (the newest)
   weight: 0.6             # a remembered point's weight in the fit, against one seen now
   min_yellow: 3           # with this many yellow dashes seen now (within fit.max_point_distance_m) ...
-  min_yellow_explained: 0.3  # ... where the fit explains fewer of them, the memory is forgotten (frame alone)
+  min_yellow_explained: 0.3  # ... where the fit explains fewer of them, the frame is fitted alone

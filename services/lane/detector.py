@@ -144,7 +144,7 @@ class LaneDetector:
         """The lane fit over this frame's markings and the recalled ones (behind the robot too). The
         remembered road must not overrule the yellow dashes seen now: on a sharp right bend the fit could
         keep the straight behind us and leave the arc ahead out, and a confident wrong heading turned the
-        follower round (ETH_small_intersect seed 2). Such a memory is forgotten and the frame fitted alone."""
+        follower round (ETH_small_intersect seed 2). Such a frame is fitted alone."""
         fp, mp = self.p["fit"], self.memory.params
 
         def fit(m: Markings, weights=None) -> lane_pose.LanePose:
@@ -162,7 +162,8 @@ class LaneDetector:
             explained = fitted.inliers[yellow].mean() if yellow.sum() >= mp.min_yellow else 1.0
             if not fitted.valid or explained >= mp.min_yellow_explained:
                 return fitted
-            self.memory.clear()
+            # Kept, not forgotten: cleared, it could not come back on the rest of a bend, where a frame
+            # alone often gives no estimate to remember (closed loop: curve frames with one 83 -> 49 %).
         return fit(seen)
 
     def _remember(self, seen: Markings, fitted: lane_pose.LanePose) -> None:

@@ -20,8 +20,8 @@ sees now: the fit then spans the robot instead of starting ahead of it.
   offset and ``cell_m`` cell, the newest.
 - Without motion (no command heard yet, a stall, a new episode) everything is forgotten.
 - Remembered points weigh less than those seen now (``weight``), and where the fit with them
-  leaves most of the yellow dashes seen now unexplained, the memory is forgotten and the frame
-  fitted alone: the memory settles what one frame cannot, it does not overrule what the camera sees.
+  leaves most of the yellow dashes seen now unexplained, the frame is fitted alone: the memory
+  settles what one frame cannot, it does not overrule what the camera sees.
 
 Pure: numpy only. The detector owns one and feeds it each frame's points and motion.
 """
@@ -46,7 +46,7 @@ class MemoryParams:
     cell_m: float = 0.03
     weight: float = 0.6  # a remembered point's weight in the fit against one seen now
     min_yellow: int = 3  # with this many yellow dashes seen now ...
-    min_yellow_explained: float = 0.3  # ... the fit must explain this share of them, or the memory goes
+    min_yellow_explained: float = 0.3  # ... the fit must explain this share of them, or the frame is alone
 
     @classmethod
     def from_dict(cls, d: dict) -> "MemoryParams":
