@@ -265,6 +265,9 @@ class LaneEstimate(Stamped, kw_only=True):
     yellow_segments: NonNegInt = 0
     white_segments: NonNegInt = 0
     red_segments: NonNegInt = 0
+    # Markings remembered from earlier frames (moved by our own commands) that the fit used; 0 when the
+    # lane service has heard no command (no planner) or the frame was fitted alone.
+    remembered_points: NonNegInt = 0
     processing_ms: NonNeg = 0.0
 
 

@@ -61,3 +61,44 @@ def test_lane_node_without_camera_info_says_so(router, spawn):
             msg = lanes.recv(timeout=0.5)
         assert msg is not None, proc.output()
         assert not msg.msg.valid and msg.msg.status == "no_camera_info" and msg.msg.seq <= seq
+
+
+def test_lane_node_hears_our_commands_and_fits_remembered_markings(router, spawn):
+    """planner.cmd reaches the lane service: driving on, it fits markings remembered from earlier frames;
+    with no command heard it fits each frame alone."""
+    rows = [r for r in lane_rows() if r["role"] != "stop"]
+    row = next(r for r in rows if "straight" in r.get("tile_kind", "straight"))
+    proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
+    bgr = cv2.imread(str(DATA / row["file"]))
+    info = camera_info(row["camera"])
+    with Node("test", router.args(), handle_signals=False) as node:
+        lanes = node.subscribe(keys.LANE)
+        images, infos = node.publisher(keys.CAMERA_IMAGE), node.publisher(keys.CAMERA_INFO)
+        commands = node.publisher(keys.PLANNER_CMD)
+        got: dict[int, schema.LaneEstimate] = {}
+
+        def send(seq: int, command: bool) -> None:
+            infos.put(info)
+            if command:  # what the planner answered the last frame with: creep on, straight
+                commands.put(schema.Command(seq=seq - 1, stamp=(seq - 1) / 30, linear_mps=0.2, angular_radps=0.0))
+            images.put(schema.Image(seq=seq, stamp=seq / 30, width=640, height=480, data=bgr.tobytes()))
+            msg = lanes.recv(timeout=0.5)
+            while msg is not None:
+                got[msg.msg.seq] = msg.msg
+                msg = lanes.take()
+
+        deadline, seq = time.monotonic() + 30, 0
+        while time.monotonic() < deadline and not any(m.valid for m in got.values()):
+            assert proc.alive(), proc.output()
+            seq += 1
+            send(seq, command=False)
+        assert got and all(m.remembered_points == 0 for m in got.values()), "no command heard, yet a memory"
+        first = seq
+        # The same frame again and again while "driving": the markings seen before are behind us now,
+        # out of view, and recalled.
+        while time.monotonic() < deadline and not any(m.remembered_points > 0 for s, m in got.items() if s > first):
+            assert proc.alive(), proc.output()
+            seq += 1
+            send(seq, command=True)
+        used = [m for s, m in got.items() if s > first and m.remembered_points > 0]
+        assert used, f"no remembered markings used after {seq - first} frames with commands\n{proc.output()[-2000:]}"

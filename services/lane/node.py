@@ -39,7 +39,7 @@ def to_estimate(det: Detection, image: schema.Image, ms: float) -> schema.LaneEs
         stop_line_distance_m=stop.distance_m if stop else None,
         stop_line_length_px=stop.length_px if stop else 0.0,
         yellow_segments=len(det.yellow_segments), white_segments=len(det.white_segments),
-        red_segments=len(det.red_segments), processing_ms=ms,
+        red_segments=len(det.red_segments), remembered_points=pose.remembered_points, processing_ms=ms,
     )
 
 
