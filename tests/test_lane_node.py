@@ -13,12 +13,15 @@ from tests.lane_frames import rows as lane_rows
 from tests.procs import MAIN_PYTHON
 
 
-def test_lane_node_answers_every_frame_with_its_seq(router, spawn):
-    rows = lane_rows()
-    row = next(r for r in rows if r["role"] == "stop")
+def lane_service(router, spawn, row: dict):
+    """The lane service started behind the router, with a fixture frame and the CameraInfo it was rendered with."""
     proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
-    bgr = cv2.imread(str(DATA / row["file"]))
-    info = camera_info(row["camera"])
+    return proc, cv2.imread(str(DATA / row["file"])), camera_info(row["camera"])
+
+
+def test_lane_node_answers_every_frame_with_its_seq(router, spawn):
+    row = next(r for r in lane_rows() if r["role"] == "stop")
+    proc, bgr, info = lane_service(router, spawn, row)
     with Node("test", router.args(), handle_signals=False) as node:
         lanes = node.subscribe(keys.LANE)
         images, infos = node.publisher(keys.CAMERA_IMAGE), node.publisher(keys.CAMERA_INFO)
@@ -66,11 +69,8 @@ def test_lane_node_without_camera_info_says_so(router, spawn):
 def test_lane_node_hears_our_commands_and_fits_remembered_markings(router, spawn):
     """planner.cmd reaches the lane service: driving on, it fits markings remembered from earlier frames;
     with no command heard it fits each frame alone."""
-    rows = [r for r in lane_rows() if r["role"] != "stop"]
-    row = next(r for r in rows if "straight" in r.get("tile_kind", "straight"))
-    proc = spawn([MAIN_PYTHON, "-m", "services.lane"], "lane", router.env)
-    bgr = cv2.imread(str(DATA / row["file"]))
-    info = camera_info(row["camera"])
+    row = next(r for r in lane_rows() if r["role"] != "stop" and r.get("tile_kind") == "straight")
+    proc, bgr, info = lane_service(router, spawn, row)
     with Node("test", router.args(), handle_signals=False) as node:
         lanes = node.subscribe(keys.LANE)
         images, infos = node.publisher(keys.CAMERA_IMAGE), node.publisher(keys.CAMERA_INFO)
