@@ -62,7 +62,7 @@ def with_memory():
 
 def test_the_memory_gives_curves_an_estimate_and_the_right_heading(with_memory):
     share, errors = curve_errors(with_memory)
-    # Measured: 6.3 deg and 1.2 cm median (each frame alone: 17.0 deg, 3.7 cm). A few of the bend's first
+    # Measured: 7.3 deg and 1.3 cm median (each frame alone: 17.0 deg, 3.7 cm). A few of the bend's first
     # frames are fitted alone, where the memory left the arc ahead unexplained.
     assert share >= 0.85, f"estimates on {share:.0%} of the curve frames"
     assert np.median(errors[:, 1]) <= 9.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"

@@ -77,9 +77,10 @@ fit:
   curvature_prior: 0.05   # pull towards a straight road, in metres of residual per 1/m of curvature
   max_curvature: 6.0      # 1/m; the sim's tightest lane bends at r = 0.175 m
   # With remembered points behind the robot (memory), the road behind gets a curvature of its own and
-  # the fit starts from these (ahead, behind) pairs: straight; a right (r 0.183 m) or left (0.428 m)
-  # bend beginning here, ending here, or all round.
-  bend_starts: [[0, 0], [-5.46, 0], [2.34, 0], [0, -5.46], [0, 2.34], [-5.46, -5.46], [2.34, 2.34]]
+  # the fit starts from these (ahead, behind) pairs. Starting from the map's bends as well ([-5.46, 0],
+  # [2.34, 0], [0, -5.46], [0, 2.34], [-5.46, -5.46], [2.34, 2.34]: right r 0.183 m, left 0.428 m) was
+  # 0.3 deg better on curves (median, recorded drives) and cost 40 ms a frame instead of 10 under load.
+  bend_starts: [[0, 0]]
   min_points: 3           # fewer inlier points than this: no estimate
   min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
   wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way
