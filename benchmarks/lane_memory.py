@@ -47,7 +47,7 @@ def run(folders: list[Path], params: dict, table: dict, name: str) -> float:
             bgr = cv2.imread(str(folder / row["file"]))
             motion = ego.step(stamp, wall_time=stamp)
             t0 = time.perf_counter()
-            pose = detector.detect(bgr, camera, motion, dt=row["dt"]).pose
+            pose = detector.detect(bgr, camera, motion).pose
             spent += time.perf_counter() - t0
             frames += 1
             if row["lane_offset_m"] is not None and not row.get("off_road"):

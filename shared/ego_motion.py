@@ -36,17 +36,20 @@ from shared.odometry import Actuator, Odometry, Pose
 @dataclass(frozen=True)
 class CameraMotion:
     """Where the camera is now, in the camera's ground frame at the last frame (x ahead, y left),
-    and how far it turned (left positive)."""
+    how far it turned (left positive), and over how long (seconds)."""
 
     x: float
     y: float
     theta: float
+    dt: float = 0.0
 
     def point(self, xy: np.ndarray) -> np.ndarray:
-        """A point fixed on the ground, from the last frame's camera coordinates into this frame's."""
+        """Points fixed on the ground (one (2,) or (N, 2)), from the last frame's camera coordinates into
+        this frame's."""
+        xy = np.asarray(xy, dtype=float)
         c, s = math.cos(self.theta), math.sin(self.theta)
-        dx, dy = float(xy[0]) - self.x, float(xy[1]) - self.y
-        return np.array([c * dx + s * dy, -s * dx + c * dy])
+        dx, dy = xy[..., 0] - self.x, xy[..., 1] - self.y
+        return np.stack((c * dx + s * dy, -s * dx + c * dy), axis=-1)
 
     def vector(self, v: np.ndarray) -> np.ndarray:
         """A direction (a velocity over the ground), from the last frame's axes into this frame's."""
@@ -54,16 +57,16 @@ class CameraMotion:
         return np.array([c * float(v[0]) + s * float(v[1]), -s * float(v[0]) + c * float(v[1])])
 
 
-def camera_motion(before: Pose, after: Pose, camera_forward_m: float) -> CameraMotion:
-    """The camera's motion between two poses of the axle (any frame, x, y, theta), in the earlier camera
-    frame: the axle's displacement turned into the earlier axle frame, then the camera's, which sits
-    ``camera_forward_m`` ahead of the axle and swings sideways as the robot turns."""
+def camera_motion(before: Pose, after: Pose, camera_forward_m: float, dt: float = 0.0) -> CameraMotion:
+    """The camera's motion between two poses of the axle (any frame, x, y, theta), ``dt`` apart, in the
+    earlier camera frame: the axle's displacement turned into the earlier axle frame, then the camera's,
+    which sits ``camera_forward_m`` ahead of the axle and swings sideways as the robot turns."""
     c, s = math.cos(before.theta), math.sin(before.theta)
     dx, dy = after.x - before.x, after.y - before.y
     ax, ay = c * dx + s * dy, -s * dx + c * dy
     dtheta = wrap_angle(after.theta - before.theta)
     f = camera_forward_m
-    return CameraMotion(ax + f * (math.cos(dtheta) - 1.0), ay + f * math.sin(dtheta), dtheta)
+    return CameraMotion(ax + f * (math.cos(dtheta) - 1.0), ay + f * math.sin(dtheta), dtheta, dt)
 
 
 @dataclass(frozen=True)
@@ -107,4 +110,4 @@ class EgoMotion:
         pose = self._odometry.pose
         before = Pose(pose.x, pose.y, pose.theta)  # advance() moves the odometry's pose in place
         after = self._odometry.advance(self._command[0], self._command[1], dt)
-        return camera_motion(before, after, self.params.camera_forward_m)
+        return camera_motion(before, after, self.params.camera_forward_m, dt)

@@ -36,13 +36,14 @@ def drive(memory: bool) -> list[tuple[dict, object]]:
         row = json.loads(line)
         frame = np.zeros((row["height"], row["width"], 3), np.uint8)  # the rows above the crop are not stored
         frame[row["crop_row"]:] = cv2.imread(str(DATA / row["file"]))
-        out.append((row, detector.detect(frame, camera, motion, dt=sum(c[2] for c in row["commands"])).pose))
+        out.append((row, detector.detect(frame, camera, motion).pose))
         # The commands between this kept frame and the next move the robot to where the next is seen.
         p = odometry.pose
         before = Pose(p.x, p.y, p.theta)
         for linear, angular, dt in row["commands"]:
             odometry.advance(linear, angular, dt)
-        motion = camera_motion(before, odometry.pose, camera_forward_m=0.0)  # the axle's motion
+        motion = camera_motion(before, odometry.pose, camera_forward_m=0.0,  # the axle's motion
+                               dt=sum(dt for _, _, dt in row["commands"]))
     return out
 
 

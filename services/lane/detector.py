@@ -98,8 +98,7 @@ class LaneDetector:
             self._camera_key, self._small, self._scale, self._crop = key, small, s, crop
         return self._small, self._scale, self._crop
 
-    def detect(self, bgr: np.ndarray, camera: Camera, motion: Optional[CameraMotion] = None,
-               dt: float = 0.0) -> Detection:
+    def detect(self, bgr: np.ndarray, camera: Camera, motion: Optional[CameraMotion] = None) -> Detection:
         """One frame. ``motion``: the axle's motion since the last frame (shared/ego_motion.py), which
         moves the remembered markings (memory.py); None forgets them, and the fit has this frame alone."""
         t0 = time.perf_counter()
@@ -127,7 +126,7 @@ class LaneDetector:
         seg_b = np.concatenate((yground[:, 1], wground[:, 1]))
         seg_off = np.concatenate((np.full(len(yground), yoff), woff[:len(wground)]))
         seen = Markings(points, offsets, kinds, seg_a, seg_b, seg_off)
-        fitted = self._fit(seen, self._recall(motion, dt, cam, crop), road_fraction)
+        fitted = self._fit(seen, self._recall(motion, cam, crop), road_fraction)
         self._remember(seen, fitted)
         rseg, stop = self._red(red, cam, offset, fitted, s)
 
@@ -172,11 +171,11 @@ class LaneDetector:
         if self.memory.params.enabled and fitted.valid:
             self.memory.add(seen.subset(fitted.inliers))
 
-    def _recall(self, motion: Optional[CameraMotion], dt: float, cam: Camera, crop: int) -> Markings:
+    def _recall(self, motion: Optional[CameraMotion], cam: Camera, crop: int) -> Markings:
         """The remembered markings out of this frame's view, moved by ``motion``."""
         if not self.memory.params.enabled:
             return Markings.empty()
-        self.memory.move(motion, dt)
+        self.memory.move(motion)
 
         def in_view(ground: np.ndarray) -> np.ndarray:
             px = cam.to_image(ground)

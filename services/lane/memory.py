@@ -90,13 +90,6 @@ class Markings:
                         np.concatenate((self.seg_off, other.seg_off)))
 
 
-def _moved(xy: np.ndarray, motion: CameraMotion) -> np.ndarray:
-    """Ground points fixed in the world, from the last frame's axle frame into this frame's."""
-    c, s = np.cos(motion.theta), np.sin(motion.theta)
-    dx, dy = xy[:, 0] - motion.x, xy[:, 1] - motion.y
-    return np.column_stack((c * dx + s * dy, -s * dx + c * dy))
-
-
 class MarkingMemory:
     def __init__(self, params: MemoryParams = MemoryParams()):
         self.params = params
@@ -111,7 +104,7 @@ class MarkingMemory:
     def __len__(self) -> int:
         return len(self._marks)
 
-    def move(self, motion: Optional[CameraMotion], dt: float) -> None:
+    def move(self, motion: Optional[CameraMotion]) -> None:
         """Our motion since the last frame (axle frame), or None when it is not known: forget all."""
         if motion is None:
             self.clear()
@@ -119,12 +112,12 @@ class MarkingMemory:
         m, p = self._marks, self.params
         step = float(np.hypot(motion.x, motion.y))
         self._since_keyframe_m += step
-        self._point_age = self._point_age + [step, dt]
-        self._seg_age = self._seg_age + [step, dt]
+        self._point_age = self._point_age + [step, motion.dt]
+        self._seg_age = self._seg_age + [step, motion.dt]
         keep = (self._point_age[:, 0] <= p.keep_m) & (self._point_age[:, 1] <= p.keep_s)
         keep_seg = (self._seg_age[:, 0] <= p.keep_m) & (self._seg_age[:, 1] <= p.keep_s)
-        self._marks = Markings(_moved(m.points[keep], motion), m.offsets[keep], m.kinds[keep],
-                               _moved(m.seg_a[keep_seg], motion), _moved(m.seg_b[keep_seg], motion),
+        self._marks = Markings(motion.point(m.points[keep]), m.offsets[keep], m.kinds[keep],
+                               motion.point(m.seg_a[keep_seg]), motion.point(m.seg_b[keep_seg]),
                                m.seg_off[keep_seg])
         self._point_age, self._seg_age = self._point_age[keep], self._seg_age[keep_seg]
 

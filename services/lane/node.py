@@ -54,7 +54,6 @@ class FrameLane:
         # The lane's ground points are in the axle's frame, so the motion is the axle's.
         self.ego = EgoMotion(EgoMotionParams(camera_forward_m=0.0))
         self._clock = clock  # wall time, for the age of the last command
-        self._last_stamp: Optional[float] = None
 
     def on_camera_info(self, info: schema.CameraInfo) -> None:
         self.camera = Camera.from_info(info)
@@ -67,8 +66,6 @@ class FrameLane:
         start = time.perf_counter()
         # Every frame steps the dead reckoning, used or not, so the next frame's motion starts from this one.
         motion = self.ego.step(image.stamp, self._clock())
-        dt = image.stamp - self._last_stamp if self._last_stamp is not None else 0.0
-        self._last_stamp = image.stamp
         if self.camera is None:
             return self._nothing(image, "no_camera_info", start,
                                  "no CameraInfo yet: publishing valid=false until it comes")
@@ -76,7 +73,7 @@ class FrameLane:
             bgr = to_bgr(image)
         except (FrameError, ValueError) as err:
             return self._nothing(image, "bad_frame", start, f"{err} (further bad frames are not logged)")
-        det = self.detector.detect(bgr, self.camera, motion, dt)
+        det = self.detector.detect(bgr, self.camera, motion)
         return to_estimate(det, image, (time.perf_counter() - start) * 1000.0)
 
     def _nothing(self, image, status, start, warning) -> schema.LaneEstimate:

@@ -116,7 +116,7 @@ def fit_lane(points: np.ndarray, offsets: np.ndarray, kinds: np.ndarray,
         return none
     if len(q) < fp["min_points"] or len(seg_a) == 0:
         return none
-    extra = np.ones(len(q)) if weights is None else np.asarray(weights, float)[near]
+    extra = None if weights is None else np.asarray(weights, float)[near]
     fitted = _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind=min_x < 0.0, extra=extra)
     if not fitted.valid or fitted.inliers.sum() < 0.5 * len(q):
         # Facing the other way puts the yellow line on our right, the white on our left,
