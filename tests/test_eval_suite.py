@@ -104,7 +104,7 @@ defaults: {clock: realtime, leader: {stop_every_s: 12}, sim_set: {domain_rand: t
     assert "--map udem1 --seed 0 --route random:6 --max-frames 100 --clock realtime --rate 30.0" in text
     assert "--gap 0.4" in text and "--set leader.stop_every_s=12" in text and "--set domain_rand=True" in text
     assert planner_arguments(spec) == ["--policy", "fuse", "--set", "gap.target_m=0.5"]
-    assert lane_arguments(spec) == ["--set", "memory.enabled=false"]
+    assert lane_arguments(spec) == ["--set", "memory.enabled=False"]  # YAML reads False as false
 
 
 def test_an_episode_counts_as_finished_only_scored_without_error_and_with_the_same_spec(tmp_path):

@@ -128,11 +128,7 @@ def sim_arguments(spec: dict, summary: Path, route: str, max_frames: int) -> lis
             "--clock", spec["clock"], "--rate", str(spec["rate"]), "--exit-on-done", "--summary", str(summary)]
     if spec.get("gap_m") is not None:
         args += ["--gap", str(spec["gap_m"])]
-    for key, value in spec["leader"].items():
-        args += ["--set", f"leader.{key}={value}"]
-    for key, value in spec["sim_set"].items():
-        args += ["--set", f"{key}={value}"]
-    return args
+    return args + _sets({f"leader.{key}": value for key, value in spec["leader"].items()}) + _sets(spec["sim_set"])
 
 
 def planner_arguments(spec: dict) -> list[str]:
@@ -145,11 +141,8 @@ def lane_arguments(spec: dict) -> list[str]:
 
 
 def _sets(values: dict) -> list[str]:
-    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (booleans as YAML spells them)."""
-    args: list[str] = []
-    for key, value in values.items():
-        args += ["--set", f"{key}={str(value).lower() if isinstance(value, bool) else value}"]
-    return args
+    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (each service reads VALUE as YAML)."""
+    return [arg for key, value in values.items() for arg in ("--set", f"{key}={value}")]
 
 
 def _no_intersections(folder: Path) -> bool:
