@@ -85,9 +85,9 @@ def _lane(seq, offset, heading, status="ok", stop=None, valid=True):
                                lateral_offset_m=offset, heading_rad=heading, stop_line_distance_m=stop)
 
 
-def _target(seq, gap):
+def _target(seq, gap, yaw=0.0):
     return [("aruco", schema.Target(seq=seq, stamp=seq / 30.0, tracker="aruco", found=True, distance_m=gap,
-                                    confidence=0.9))]
+                                    yaw_rad=yaw, confidence=0.9))]
 
 
 def test_only_good_straight_road_estimates_move_the_grid():
@@ -116,9 +116,14 @@ def _approaching(p: Planner, gap: float) -> None:
 def test_a_leader_turning_ahead_does_not_make_the_approach_crawl():
     p = planner()
     _approaching(p, 0.45)
-    for seq in range(46, 76):  # the leader turns: its marker closes in a straight line, at 0.1 m/s
-        cmd, _ = p.step(_lane(seq, 0.0, 0.0, stop=0.42), _target(seq, 0.45 - 0.1 * (seq - 46) / 30 * 0.9))
+    for seq in range(46, 76):  # the leader turns (40 deg on): its marker closes in a straight line, at 0.1 m/s
+        cmd, _ = p.step(_lane(seq, 0.0, 0.0, stop=0.42), _target(seq, 0.45 - 0.1 * (seq - 46) / 30 * 0.9, yaw=-0.7))
     assert cmd.linear_mps >= p.p.speed.approach_min_mps - 1e-9
+    ahead = planner()
+    _approaching(ahead, 0.45)
+    for seq in range(46, 76):  # a leader straight ahead closing in as fast has slowed down (at its own line)
+        cmd, _ = ahead.step(_lane(seq, 0.0, 0.0, stop=0.42), _target(seq, 0.45 - 0.1 * (seq - 46) / 30 * 0.9))
+    assert cmd.linear_mps < 0.1
     short = planner()
     _approaching(short, 0.45)
     for seq in range(46, 76):  # but a gap below the band may slow us as much as it needs
@@ -156,15 +161,16 @@ def test_a_leader_turning_beyond_the_line_ahead_does_not_stop_the_follower_short
 def test_the_approach_steers_back_onto_the_remembered_lane_when_estimates_go_wrong():
     p = planner("trail.enabled=false")  # no leader's trail to steer by either: the lane or the grid
     _approaching(p, 0.45)
-    # near the line the lane estimate goes bad (lines end): it claims we are 0.4 rad right of the lane
+    # near the line the lane estimate goes bad (lines end): it claims we are 0.4 rad right of the lane;
+    # the leader turns beyond the line (so we roll on to it: a leader straight ahead as near would hold us)
     for seq in range(46, 52):
-        cmd, _ = p.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45))
+        cmd, _ = p.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45, yaw=-0.7))
     # we are in fact on the lane centre, aligned: no hard correction to the left
     assert abs(cmd.angular_radps) < 0.3
     q = planner("trail.enabled=false", "road.approach_on_grid=false")
     _approaching(q, 0.45)
     for seq in range(46, 52):
-        cmd_q, _ = q.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45))
+        cmd_q, _ = q.step(_lane(seq, 0.0, -0.4, status="one_line", stop=0.3), _target(seq, 0.45, yaw=-0.7))
     assert cmd_q.angular_radps > 0.5  # the lane PID believes the bad estimate
 
 
@@ -178,7 +184,7 @@ def _approach_after_a_bend(*sets: str) -> float:
     p.odom.pose = Pose(x + 0.2, y - 0.2, -1.2)  # round the bend, 69 degrees right: the nearest road is -y
     cmd = None
     for seq in range(40, 46):  # 0.37 rad left of the new road, 2 cm left of its lane centre; a line ahead
-        cmd, _ = p.step(_lane(seq, 0.02, 0.37, stop=0.45 - 0.005 * (seq - 40)), _target(seq, 0.45))
+        cmd, _ = p.step(_lane(seq, 0.02, 0.37, stop=0.45 - 0.005 * (seq - 40)), _target(seq, 0.45, yaw=-0.7))
     assert p.fsm.state == sm.APPROACHING_INTERSECTION
     return cmd.angular_radps
 

@@ -1,8 +1,9 @@
 """The command law: forward speed and yaw rate for the state the machine is in.
 
 Speed: the gap controller when the leader is in view, else cruise (the search
-speed once a leader seen before is out of view); capped per state,
-rate-limited (stops are immediate). Steering: pure pursuit on the
+speed once a leader seen before is out of view); capped per state and by a
+stopping envelope (never too fast to stop short of a leader in view that
+stopped dead), rate-limited (stops are immediate). Steering: pure pursuit on the
 intersection path in a manoeuvre; on the remembered lane centre along the road
 grid in the last stretch to a stop line; pure pursuit on the leader's trail
 where it reaches ahead; else the lane PID.
@@ -10,6 +11,7 @@ where it reaches ahead; else the lane PID.
 
 from __future__ import annotations
 
+import math
 from typing import Optional
 
 from services.planner import state_machine as sm
@@ -38,16 +40,19 @@ class CommandLaw:
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
                 path: Optional[PurePursuit], last_omega: float, searching: bool = False,
                 gap_in_bend: Optional[tuple[float, float]] = None,
-                leader_crossing: bool = False) -> tuple[float, float]:
+                leader_crossing: bool = False, catching_up: bool = False) -> tuple[float, float]:
         """``searching``: the leader, seen before, is out of view: in the lane no faster than ``leader.search_mps``
         (an approach and an intersection path keep their own caps: they end at a line or a tile's edge).
         ``gap_in_bend``: (the gap along the leader's trail, its speed over the ground) for the gap controller,
         instead of the straight line and our speed plus its rate (None: those). ``leader_crossing``: the
-        leader is turning through the intersection ahead (FOLLOWING keeps rolling as APPROACHING does)."""
+        leader is turning through the intersection ahead (FOLLOWING keeps rolling as APPROACHING does).
+        ``catching_up``: in a manoeuvre, the leader is farther than the band (``speed.catch_up_mps``)."""
         if state in (sm.STOPPED, sm.WAITING_AT_STOP_LINE):
             self.speed.reset()
             return 0.0, 0.0
-        v_target = self._target_speed(state, leader, gap_in_bend, leader_crossing)
+        action = path.path.action if path is not None else None
+        v_target = self._target_speed(state, leader, gap_in_bend, leader_crossing,
+                                      catch_up=action if catching_up else None)
         if searching and state == sm.MOVING_IN_LANE:
             v_target = min(v_target, self.p.leader.search_mps)
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)
@@ -72,10 +77,18 @@ class CommandLaw:
             omega = last_omega * HOLD_DECAY
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
 
+    def stopping_speed(self, gap_m: float, standstill_m: float) -> float:
+        """The fastest we may drive at ``gap_m`` and, were the leader to stop dead now, still come to rest no
+        nearer than ``standstill_m``: after a command to stop we roll on for about ``gap.stop_time_s``."""
+        return max(0.0, (gap_m - standstill_m) / self.p.gap.stop_time_s)
+
     def _target_speed(self, state: str, leader: Optional[Leader], gap_in_bend: Optional[tuple[float, float]],
-                      leader_crossing: bool = False) -> float:
+                      leader_crossing: bool = False, catch_up: Optional[str] = None) -> float:
+        """``catch_up``: the manoeuvre under way while the leader is farther than the band, else None."""
         sp = self.p.speed
-        if leader is not None and gap_in_bend is not None:
+        if leader is None and catch_up is not None:
+            v_target = sp.catch_up_mps.of(catch_up)  # out of view round the turn, and at least this far ahead
+        elif leader is not None and gap_in_bend is not None:
             gap_m, leader_speed = gap_in_bend
             v_target = self.gap_ctl.speed(gap_m, leader_speed - self.odom.speed, self.odom.speed)
         elif leader is not None:
@@ -84,15 +97,23 @@ class CommandLaw:
             v_target = sp.cruise_mps
         if state == sm.MOVING_IN_LANE:
             v_target = min(v_target, sp.cruise_mps) if leader is None else v_target
-        rolling = state == sm.APPROACHING_INTERSECTION or (state == sm.FOLLOWING and leader_crossing)
-        if rolling and leader is not None and leader.distance_m >= self.p.gap.target_m - self.p.gap.band_m:
+        gp = self.p.gap
+        turned = leader is not None and abs(leader.yaw_rad) >= math.radians(self.p.trail.bend_min_deg)
+        rolling = (state == sm.APPROACHING_INTERSECTION and turned) or (state == sm.FOLLOWING and leader_crossing)
+        rolling = rolling and leader.distance_m >= gp.target_m - gp.band_m
+        if rolling:
             # A leader turning in the intersection ahead brings its marker closer in a straight line,
-            # which reads as a leader slowing down; unless the gap is short, keep rolling to the line.
+            # which reads as a leader slowing down; unless the gap is short, keep rolling to the line. Not
+            # behind a leader straight ahead: it closes in because it has stopped (at its own line).
             v_target = max(v_target, sp.approach_min_mps)
+        if leader is not None:
+            # Rolling, the leader is (mostly) crossing out of our way: only "too close" is kept from it then.
+            gap_m = gap_in_bend[0] if gap_in_bend is not None else leader.distance_m
+            v_target = min(v_target, self.stopping_speed(gap_m, gp.too_close_m if rolling else gp.standstill_m))
         if state == sm.APPROACHING_INTERSECTION:
             v_target = min(v_target, sp.approach_mps)
         if state in sm.MANOEUVRES:
-            v_target = min(v_target, sp.turn_mps)
+            v_target = min(v_target, sp.turn_mps if catch_up is None else sp.catch_up_mps.of(catch_up))
         return v_target
 
     def _approach_lane(self, pose: Pose) -> Optional[tuple[float, float]]:

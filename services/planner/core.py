@@ -149,7 +149,8 @@ class Planner:
         v, omega = self.law.command(self.fsm.state, lane, dt, pose, self.leader, self.crossing.path, self._last_cmd[1],
                                     searching=self.leader_watch.searching(self.leader, now),
                                     gap_in_bend=self._gap_in_bend(now, pose),
-                                    leader_crossing=self._leader_crossing(now))
+                                    leader_crossing=self._leader_crossing(now),
+                                    catching_up=self._catching_up(now, pose))
         self._last_cmd = (v, omega)
         self.obstacles.drive(v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
@@ -203,6 +204,22 @@ class Planner:
             return None
         gap_m, fix_t = along
         return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
+
+    def _catching_up(self, now: float, pose: Pose) -> bool:
+        """In a manoeuvre with the leader farther than the band: seen; or out of view round the turn for less
+        than ``leader.lost_s``, taken on along its trail from its last fix at its speed there (as the gap in
+        a bend is)."""
+        if self.fsm.state not in sm.MANOEUVRES:
+            return False
+        far_m = self.p.gap.target_m + self.p.gap.band_m
+        if self.leader is not None:
+            return self.leader.distance_m > far_m
+        along = self.trail.gap_along(pose)
+        if along is None or self.leader_watch.unseen_for(now) > self.p.leader.lost_s:
+            return False
+        gap_m, fix_t = along
+        speed = self.trail.leader_speed(fix_t) or 0.0
+        return gap_m + speed * (now - fix_t) > far_m
 
     def _leader_crossing(self, now: float) -> bool:
         """With ``gap.roll_behind_turning_leader`` (off by default): FOLLOWING at an intersection (a stop

@@ -29,7 +29,13 @@ speed:
   max_mps: 0.45               # cap on any forward command
   approach_mps: 0.25          # cap while approaching a stop line
   approach_min_mps: 0.18      # ... and the least speed then, unless the gap is below the band
-  turn_mps: 0.20              # cap inside the intersection
+  turn_mps: 0.20              # cap inside the intersection ...
+  # ... unless the leader is farther than the band (seen, or its last fix along its trail): it drove on
+  # while we stood at our line (intersection.pause_s). At 0.20 the follower crossed 0.2-0.3 m behind the
+  # band and caught up only on the road beyond (realistic suite: 15 % of the time above the band, all of
+  # it in or just after intersections). A tight RIGHT (0.175 m radius) is not hurried: pure pursuit
+  # swings wide of it at speed (the robot's lags).
+  catch_up_mps: {LEFT: 0.30, RIGHT: 0.22, STRAIGHT: 0.40}
   accel_mps2: 1.0             # rate limits on the forward command (stops are immediate)
   decel_mps2: 2.0
 
@@ -57,6 +63,14 @@ gap:
   # off, but seed 0 came up close behind the turning leader, whose yaw DOLO reads badly side on at that
   # range; the RIGHT was read as STRAIGHT and the follower left the road (2 of 6 turns; off: 6 of 6).
   roll_behind_turning_leader: false
+  # A stopping envelope under the gap controller: never faster than (gap - standstill_m) / stop_time_s, so
+  # that if the leader stopped dead now we would come to rest no nearer than standstill_m. stop_time_s is how
+  # long we keep rolling after a command to stop: the robot's dead time and speed lag (robot.delay_s 0.15 +
+  # tau_v_s 0.20) and a frame's margin. The controller's closing rate comes a few frames late (the filter), and
+  # a leader that stopped for 2 s (the realistic suite) left the follower at 0.29-0.33 m, below the band's
+  # lower edge (0.35), 12 % of the time. At the leader's 0.20 m/s the envelope asks for 0.45 m: the target.
+  standstill_m: 0.37
+  stop_time_s: 0.45
 
 leader:
   unseen_s: 0.6               # FOLLOWING -> MOVING_IN_LANE after this long without the leader

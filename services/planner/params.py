@@ -59,12 +59,24 @@ class Watchdog(_Group):
     max_dt_s: float
 
 
+class PerAction(_Group):
+    """A value per manoeuvre."""
+
+    LEFT: float
+    RIGHT: float
+    STRAIGHT: float
+
+    def of(self, action: str) -> float:
+        return {"LEFT": self.LEFT, "RIGHT": self.RIGHT, "STRAIGHT": self.STRAIGHT}[action]
+
+
 class Speed(_Group):
     cruise_mps: float
     max_mps: float
     approach_mps: float
     approach_min_mps: float
     turn_mps: float
+    catch_up_mps: PerAction
     accel_mps2: float
     decel_mps2: float
 
@@ -79,6 +91,8 @@ class Gap(_Group):
     too_close_fresh_s: float
     along_trail_in_bends: bool
     roll_behind_turning_leader: bool
+    standstill_m: float
+    stop_time_s: float
 
 
 class Leader(_Group):
@@ -99,15 +113,6 @@ class Lane(_Group):
     min_speed_mps: float
 
 
-class TurnLookahead(_Group):
-    LEFT: float
-    RIGHT: float
-    STRAIGHT: float
-
-    def of(self, action: str) -> float:
-        return {"LEFT": self.LEFT, "RIGHT": self.RIGHT, "STRAIGHT": self.STRAIGHT}[action]
-
-
 class Intersection(_Group):
     approach_m: float
     min_sightings: int
@@ -121,7 +126,7 @@ class Intersection(_Group):
     run_out_m: float
     finish_m: float
     cooldown_m: float
-    lookahead_m: TurnLookahead
+    lookahead_m: PerAction
     default_action: Action
     pause_s: float
     wait_s: float
