@@ -22,10 +22,10 @@ ROUTE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.6), ("curve
 
 
 def drive(pieces, seconds, policy="prefer=aruco", trackers=("aruco",), seed=0, leader_speed=0.2, hook=None,
-          leader_pauses=()):
+          leader_pauses=(), sets=()):
     world = sc.World(sc.build_road(pieces), seed=seed, trackers=trackers, leader_speed=leader_speed,
                      leader_pauses=leader_pauses)
-    planner = Planner(planner_params.load(), policy, camera_forward_m=sc.CAMERA_FORWARD)
+    planner = Planner(planner_params.load(sets=sets), policy, camera_forward_m=sc.CAMERA_FORWARD)
     log = []
     for i in range(int(seconds * 30)):
         if hook:
@@ -87,6 +87,15 @@ def test_leader_that_stops_dead_stops_the_follower_short_of_it():
     assert log[-1][0] in ("STOPPED", "FOLLOWING")
 
 
+def test_a_leader_braking_dead_from_speed_leaves_the_follower_in_the_band():
+    # The gap controller's closing rate comes a few frames late (the filter), and the robot rolls on for its
+    # dead time and speed lag: from 0.28 m/s (the realistic leader's +40 %) it came to rest at 0.33 m, below
+    # the band. The stopping envelope (gap.standstill_m, gap.stop_time_s) keeps it at 0.35 or more.
+    world, planner, log = drive([("straight", 4.0)], 10.0, leader_speed=lambda t: 0.28 if t < 3.0 else 0.0)
+    assert not world.collided and log[-1][3] == 0.0
+    assert min(world.gaps) >= 0.35, f"came to rest {min(world.gaps):.3f} m behind"
+
+
 def test_two_tight_right_bends_are_followed_without_braking_to_a_stop():
     # Round a right bend the straight line to the leader shrinks while both keep their speed. Held on
     # that line, the follower braked to a stop half-way round and let the leader out of view.
@@ -118,6 +127,27 @@ def test_a_leader_pausing_at_each_line_and_stopping_inside_an_intersection_is_fo
     assert planner.crossing.turns == ["LEFT", "RIGHT", "STRAIGHT"]
     assert planner.detector.decisions == ["LEFT", "RIGHT", "STRAIGHT"] and planner.defaults_used == 0
     assert not world.collided and min(world.gaps[30:]) > 0.2
+
+
+def _in_band(log) -> float:
+    moving = [entry[5] for entry in log[30:] if entry[0] != "STOPPED" and entry[6]]
+    return sum(abs(g - 0.45) <= 0.10 for g in moving) / len(moving)
+
+
+def test_standing_at_its_own_lines_the_follower_catches_the_leader_up_in_the_crossing():
+    # Both stand 1 s at every line (the rules); the leader, through first, drives on while the follower stands
+    # and falls 0.2-0.3 m behind the band. Crossing at speed.turn_mps (0.20, the leader's speed) it caught up
+    # only on the road beyond: 48-52 % in band here. speed.catch_up_mps while the leader is beyond the band.
+    road = road_of(THREE)
+    pauses = [(line, 1.0) for line in road.stop_lines]
+    for seed in (0, 1):
+        world, planner, log = drive(THREE, 45.0, seed=seed, leader_pauses=list(pauses),
+                                    sets=["intersection.pause_s=1.0"])
+        assert planner.crossing.turns == ["LEFT", "RIGHT", "STRAIGHT"] and not world.collided
+        assert min(world.gaps[30:]) >= 0.35  # never below the band on the way
+        assert _in_band(log) >= 0.62, f"seed {seed}: {_in_band(log):.0%} in band"
+        crossing = [entry[3] for entry in log if entry[0] in ("TURNING_LEFT", "GOING_STRAIGHT")]
+        assert max(crossing) > planner.p.speed.turn_mps + 0.05
 
 
 def test_a_leader_out_of_view_for_long_after_its_turn_is_searched_for_not_given_up():
