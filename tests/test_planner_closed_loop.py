@@ -96,6 +96,21 @@ def test_a_leader_braking_dead_from_speed_leaves_the_follower_in_the_band():
     assert min(world.gaps) >= 0.35, f"came to rest {min(world.gaps):.3f} m behind"
 
 
+def test_a_leader_standing_when_it_goes_out_of_view_is_not_driven_into():
+    # udem1 seed 11 (realistic suite): stopped 0.28 m behind a leader standing side on in a bend, ArUco lost its
+    # marker; the follower drove on at cruise and stopped "too close" at 0.18 m. Here the tracker goes blind
+    # for 2 s with the leader standing: the follower stays put; when the leader drives off it follows again.
+    def hook(i, world, planner):
+        world.fov = 0.0 if 150 <= i < 210 else math.radians(80)
+
+    world, planner, log = drive([("straight", 4.0)], 12.0, hook=hook,
+                                leader_speed=lambda t: 0.2 if t < 3.0 or t > 8.0 else 0.0)
+    assert not world.collided
+    assert min(world.gaps) >= 0.33, f"{min(world.gaps):.3f} m"  # without the hold: 0.08 m
+    assert max(entry[3] for entry in log[150:210]) < 0.05  # at most a creep as the filter coasts
+    assert log[-1][0] == "FOLLOWING" and log[-1][3] > 0.1
+
+
 def test_two_tight_right_bends_are_followed_without_braking_to_a_stop():
     # Round a right bend the straight line to the leader shrinks while both keep their speed. Held on
     # that line, the follower braked to a stop half-way round and let the leader out of view.

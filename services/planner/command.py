@@ -3,7 +3,7 @@
 Speed: the gap controller when the leader is in view, else cruise (the search
 speed once a leader seen before is out of view); capped per state and by a
 stopping envelope (never too fast to stop short of a leader in view that
-stopped dead), rate-limited (stops are immediate). Steering: pure pursuit on the
+stopped dead, or of one last seen standing), rate-limited (stops are immediate). Steering: pure pursuit on the
 intersection path in a manoeuvre; on the remembered lane centre along the road
 grid in the last stretch to a stop line; pure pursuit on the leader's trail
 where it reaches ahead; else the lane PID.
@@ -40,19 +40,23 @@ class CommandLaw:
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
                 path: Optional[PurePursuit], last_omega: float, searching: bool = False,
                 gap_in_bend: Optional[tuple[float, float]] = None,
-                leader_crossing: bool = False, catching_up: bool = False) -> tuple[float, float]:
+                leader_crossing: bool = False, catching_up: bool = False,
+                standing_gap_m: Optional[float] = None) -> tuple[float, float]:
         """``searching``: the leader, seen before, is out of view: in the lane no faster than ``leader.search_mps``
         (an approach and an intersection path keep their own caps: they end at a line or a tile's edge).
         ``gap_in_bend``: (the gap along the leader's trail, its speed over the ground) for the gap controller,
         instead of the straight line and our speed plus its rate (None: those). ``leader_crossing``: the
         leader is turning through the intersection ahead (FOLLOWING keeps rolling as APPROACHING does).
-        ``catching_up``: in a manoeuvre, the leader is farther than the band (``speed.catch_up_mps``)."""
+        ``catching_up``: in a manoeuvre, the leader is farther than the band (``speed.catch_up_mps``).
+        ``standing_gap_m``: out of view, last seen standing: the gap along its trail to it (None: not so)."""
         if state in (sm.STOPPED, sm.WAITING_AT_STOP_LINE):
             self.speed.reset()
             return 0.0, 0.0
         action = path.path.action if path is not None else None
         v_target = self._target_speed(state, leader, gap_in_bend, leader_crossing,
                                       catch_up=action if catching_up else None)
+        if standing_gap_m is not None:
+            v_target = min(v_target, self.stopping_speed(standing_gap_m, self.p.gap.standstill_m))
         if searching and state == sm.MOVING_IN_LANE:
             v_target = min(v_target, self.p.leader.search_mps)
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)

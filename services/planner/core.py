@@ -82,6 +82,7 @@ class Planner:
         self._last_cmd = (0.0, 0.0)
         self._lane_stale = False
         self._red_line_seen_at: Optional[float] = None  # the last frame with a stop line in view
+        self._measured_at: Optional[float] = None  # the frame time of the leader's last measurement
         self.fired: list[tuple[str, str, str]] = []  # the last step's (from, event, to), for logs and tests
 
     # --- inputs that arrive between frames ----------------------------------
@@ -150,7 +151,8 @@ class Planner:
                                     searching=self.leader_watch.searching(self.leader, now),
                                     gap_in_bend=self._gap_in_bend(now, pose),
                                     leader_crossing=self._leader_crossing(now),
-                                    catching_up=self._catching_up(now, pose))
+                                    catching_up=self._catching_up(now, pose),
+                                    standing_gap_m=self._standing_leader_gap(now, pose))
         self._last_cmd = (v, omega)
         self.obstacles.drive(v, omega)
         cmd = schema.Command(seq=lane.seq, stamp=lane.stamp, linear_mps=v, angular_radps=omega, source="planner")
@@ -173,6 +175,7 @@ class Planner:
         """The filtered leader; its fixes feed the manoeuvre detector and the trail."""
         self.leader = self.trackers.update(now)
         if self.leader is not None:
+            self._measured_at = self.leader.seen_at
             self.leader_watch.saw(now, self.odom.distance)
             self.detector.observe_leader(now, pose, self.leader.distance_m, self.leader.bearing_rad,
                                          self.leader.yaw_rad)
@@ -204,6 +207,16 @@ class Planner:
             return None
         gap_m, fix_t = along
         return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
+
+    def _standing_leader_gap(self, now: float, pose: Pose) -> Optional[float]:
+        """Out of view for at most ``leader.standing_hold_s`` after it was last seen standing: the gap along
+        its trail to that last fix, where it still is as far as we know. Else None."""
+        lp = self.p.leader
+        if self.leader is not None or self._measured_at is None or now - self._measured_at > lp.standing_hold_s:
+            return None
+        speed = self.trail.leader_speed(self._measured_at)
+        along = self.trail.gap_along(pose)
+        return along[0] if speed is not None and speed < lp.standing_mps and along is not None else None
 
     def _catching_up(self, now: float, pose: Pose) -> bool:
         """In a manoeuvre with the leader farther than the band: seen; or out of view round the turn for less

@@ -82,6 +82,14 @@ leader:
   search_m: 1.5               # ... and STOPPED (leader_lost) once this far driven since it was last seen, or
                               # once the lane is lost meanwhile (watchdog.lane_lost_s): it keeps the lane
   search_mps: 0.15            # cruise is 0.20: the leader may have stopped out of view
+  # A leader last seen standing (its speed along its trail below standing_mps) is still there until it is
+  # seen to move: out of view for up to standing_hold_s we drive no nearer to its last fix, along its trail,
+  # than the envelope's gap.standstill_m. ArUco loses a leader stopped side on in a bend (the marker faces
+  # away): the follower stood 0.28 m behind it, lost it, drove on at cruise and stopped "too close" at 0.18 m
+  # (realistic suite, udem1 seed 11). A leader lost while moving is not held to: the marker turns away in
+  # every tight bend, and holding there lost the leader for good (measured, tests/test_planner_closed_loop.py).
+  standing_mps: 0.05
+  standing_hold_s: 3.0
 
 lane:
   kp: 12.0                    # (rad/s) per metre of look-ahead lateral error

@@ -100,6 +100,8 @@ class Leader(_Group):
     lost_s: float
     search_m: float
     search_mps: float
+    standing_mps: float
+    standing_hold_s: float
 
 
 class Lane(_Group):
