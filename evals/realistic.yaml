@@ -3,10 +3,12 @@ description: >
   A leader that behaves like a robot: it pauses 1 s at every stop line, stops for 2 s about every 12 s and
   changes speed about every 6 s (+/- 40 %), on the six paper maps and four maps of the installed package the
   planner was never tuned on (4way, TTIC_ripltown, robotarium1, robotarium2), on seeds no tuning used.
-  Lockstep, ArUco.
+  Lockstep, both trackers fused: ArUco cannot see a leader that stops side on just round a bend (its
+  marker faces away), and with ArUco alone the follower ran into it twice in twelve episodes.
 defaults:
   route: random:6
-  trackers: [aruco]
+  trackers: [aruco, dolo]
+  policy: fuse
   clock: lockstep
   max_frames: 6000       # stops make the route longer in time
   free_frames: 2400
@@ -17,9 +19,10 @@ defaults:
     stop_duration_s: 2.0
     speed_change_every_s: 6
     speed_jitter: 0.4
-  # The follower obeys the rule too: it stands 1 s at its own stop line (the planner's default is 0,
-  # which keeps the constant-speed suites' figures comparable), then catches the leader up.
-  planner_set: {intersection.pause_s: 1.0}
+  # The follower obeys the rule too (Duckietown's traffic code: a full stop at the stop line): it stands
+  # 0.5 s at rest at its own line, about 1.1 s from arriving (the planner's default is no stop, which keeps
+  # the constant-speed suites' figures comparable), then catches the leader up.
+  planner_set: {intersection.pause_s: 0.5}
 matrix:
   maps: [ETH_large_intersect, ETH_small_intersect, loop_dyn_duckiebots, loop_obstacles, regress_4way_adam, udem1,
          4way, TTIC_ripltown, robotarium1, robotarium2]

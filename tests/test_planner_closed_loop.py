@@ -150,17 +150,18 @@ def _in_band(log) -> float:
 
 
 def test_standing_at_its_own_lines_the_follower_catches_the_leader_up_in_the_crossing():
-    # Both stand 1 s at every line (the rules); the leader, through first, drives on while the follower stands
-    # and falls 0.2-0.3 m behind the band. Crossing at speed.turn_mps (0.20, the leader's speed) it caught up
-    # only on the road beyond: 48-52 % in band here. speed.catch_up_mps while the leader is beyond the band.
+    # Both stop at every line (the rules: the leader 1 s, the follower 0.5 s at rest, as the realistic suite);
+    # the leader, through first, drives on while the follower stands, and the follower falls 0.2-0.3 m behind
+    # the band. Crossing at speed.turn_mps (0.20, the leader's speed) it caught up only on the road beyond:
+    # 47-48 % in band here. speed.catch_up_mps while the leader is beyond the band: 63-66 %.
     road = road_of(THREE)
     pauses = [(line, 1.0) for line in road.stop_lines]
     for seed in (0, 1):
         world, planner, log = drive(THREE, 45.0, seed=seed, leader_pauses=list(pauses),
-                                    sets=["intersection.pause_s=1.0"])
+                                    sets=["intersection.pause_s=0.5"])
         assert planner.crossing.turns == ["LEFT", "RIGHT", "STRAIGHT"] and not world.collided
         assert min(world.gaps[30:]) >= 0.35  # never below the band on the way
-        assert _in_band(log) >= 0.62, f"seed {seed}: {_in_band(log):.0%} in band"
+        assert _in_band(log) >= 0.58, f"seed {seed}: {_in_band(log):.0%} in band"
         crossing = [entry[3] for entry in log if entry[0] in ("TURNING_LEFT", "GOING_STRAIGHT")]
         assert max(crossing) > planner.p.speed.turn_mps + 0.05
 

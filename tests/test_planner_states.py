@@ -334,7 +334,9 @@ def test_the_rules_pause_at_the_line_holds_even_with_the_turn_known():
     rig.until((sm.APPROACHING_INTERSECTION, sm.EV_REACHED_STOP_LINE, sm.WAITING_AT_STOP_LINE))
     arrived = rig.t
     rig.until((sm.WAITING_AT_STOP_LINE, sm.EV_AT_STOP_LINE_RIGHT, sm.TURNING_RIGHT), seconds=3.0)
-    assert rig.t - arrived == pytest.approx(1.0, abs=0.1)
+    # The pause is served at rest (the rules' full stop): from arriving, the robot's lag to a stop (its dead
+    # time, then its speed lag down to intersection.rest_mps: about 0.6 s), then the 1 s.
+    assert 1.0 + 0.4 < rig.t - arrived < 1.0 + 0.8
 
 
 def test_the_search_gives_up_once_the_lane_is_lost_and_stays_given_up_until_the_leader_is_seen():

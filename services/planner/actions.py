@@ -32,6 +32,7 @@ class Crossing:
     path: Optional[PurePursuit] = None
     started_at: Optional[float] = None  # frame time the path was laid
     waiting_since: Optional[float] = None  # frame time we first stood at this intersection's line
+    at_rest_since: Optional[float] = None  # ... and first came to rest there (the rules' full stop)
     done: int = 0
     turns: list[str] = field(default_factory=list)  # the action taken at each intersection, in order
 
@@ -95,5 +96,5 @@ class EnterActions:
                             lane_offset_m=ip.lane_offset_m, run_out_m=ip.run_out_m)
         self.crossing.path = PurePursuit(path, ip.lookahead_m.of(action), ip.finish_m, run_out_m=ip.run_out_m)
         self.crossing.started_at = now
-        self.crossing.waiting_since = None
+        self.crossing.waiting_since = self.crossing.at_rest_since = None
         self.stop_lines.taken()

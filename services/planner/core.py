@@ -300,14 +300,17 @@ class Planner:
         return ev.evaluate(snapshot, self.p)
 
     def _line_action(self, now: float) -> Optional[str]:
-        """Standing at the line: the action to go with now, or None to wait on (the rules' pause; nothing
-        queued yet and the wait not over). After the wait the detector decides from what it has."""
-        ip = self.p.intersection
-        waited = now - (self.crossing.waiting_since if self.crossing.waiting_since is not None else now)
+        """Standing at the line: the action to go with now, or None to wait on (the rules' pause, at rest;
+        nothing queued yet and the wait not over). After the wait the detector decides from what it has."""
+        ip, crossing = self.p.intersection, self.crossing
+        waited = now - (crossing.waiting_since if crossing.waiting_since is not None else now)
+        if crossing.at_rest_since is None and self.odom.speed < ip.rest_mps:
+            crossing.at_rest_since = now
+        rested = 0.0 if crossing.at_rest_since is None else now - crossing.at_rest_since
         action = self.queue.peek()
         if action is None and waited >= ip.wait_s:
             action = self._decide_at_line(now)
-        return action if action is not None and waited >= ip.pause_s else None
+        return action if action is not None and (ip.pause_s <= 0 or rested >= ip.pause_s) else None
 
     def _decide_at_line(self, now: float) -> str:
         """Nothing queued at the line: the detector decides from what it has, else the default (and queues it)."""

@@ -115,10 +115,12 @@ intersection:
   finish_m: 0.02              # path done this close to its end
   cooldown_m: 0.30            # stop lines are ignored this far after a manoeuvre (the far side's lines)
   lookahead_m: {LEFT: 0.15, RIGHT: 0.10, STRAIGHT: 0.20}
-  # At the line (WAITING_AT_STOP_LINE): stand pause_s (Duckietown's rules: stop at the line; 0 keeps the
-  # published benchmark figures, made without a pause), and with nothing queued wait up to wait_s for the
-  # leader's manoeuvre to show (it is beyond the line, or it comes back into view) rather than guess.
+  # At the line (WAITING_AT_STOP_LINE): stand pause_s at rest, from when our speed (odometry's model of it) is
+  # below rest_mps (Duckietown's traffic code: "full stop at the stop line is mandatory", no duration given;
+  # 0 keeps the published benchmark figures, made without a stop), and with nothing queued wait up to wait_s
+  # for the leader's manoeuvre to show (it is beyond the line, or it comes back into view) rather than guess.
   pause_s: 0.0
+  rest_mps: 0.02
   wait_s: 3.0
   default_action: STRAIGHT    # after wait_s with no evidence at all: this (a guess, logged and counted)
   max_path_time_s: 8.0        # a manoeuvre that takes longer than this ends (odometry has drifted)

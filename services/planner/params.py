@@ -131,6 +131,7 @@ class Intersection(_Group):
     lookahead_m: PerAction
     default_action: Action
     pause_s: float
+    rest_mps: float
     wait_s: float
     max_path_time_s: float
 
