@@ -3,7 +3,7 @@ description: >
   A leader that behaves like a robot: it pauses 1 s at every stop line, stops for 2 s about every 12 s and
   changes speed about every 6 s (+/- 40 %), on the six paper maps and four maps of the installed package the
   planner was never tuned on (4way, TTIC_ripltown, robotarium1, robotarium2), on seeds no tuning used.
-  Lockstep, both trackers fused: ArUco cannot see a leader that stops side on just round a bend (its
+  Lockstep, and four episodes in realtime; both trackers fused: ArUco cannot see a leader that stops side on just round a bend (its
   marker faces away), and with ArUco alone the follower ran into it twice in twelve episodes.
 defaults:
   route: random:6
@@ -29,3 +29,11 @@ matrix:
   # Three seeds a map that no tuning ever used (the other suites and the benchmarks use 0-2): thirty
   # episodes of about 5 min each on 2 cores, about 80 min with --jobs 2.
   seeds: [11, 12, 13]
+# The realtime clock (the robot's case): the sim steps at 30 frames per wall second and uses the latest
+# Command; frames a service cannot keep up with are dropped. Run one at a time (--jobs 1): two sims share
+# the two cores. The same episodes in lockstep are above, for the comparison.
+episodes:
+  - {map: udem1, seed: 11, clock: realtime, id: udem1_s11_realtime}
+  - {map: ETH_small_intersect, seed: 11, clock: realtime, id: ETH_small_intersect_s11_realtime}
+  - {map: 4way, seed: 11, clock: realtime, id: 4way_s11_realtime}
+  - {map: robotarium2, seed: 11, clock: realtime, id: robotarium2_s11_realtime}
