@@ -209,6 +209,16 @@ def test_gap_error_and_band_skip_the_warm_up():
     assert m["gap_error_mean_m"] == round(sum(errors) / 5, 4) == -0.004
     assert m["gap_error_rmse_m"] == round(math.sqrt(sum(e * e for e in errors) / 5), 4) == 0.1062
     assert m["in_band"] == 0.6
+    assert (m["below_band"], m["above_band"]) == (0.2, 0.2)  # 0.28 m nearer, 0.60 m farther
+
+
+def test_stops_are_counted_once_each_with_hysteresis():
+    # The follower stops twice (a crawl flickering about 0.01 m/s is still the first stop); the leader once.
+    follower = [0.2, 0.2, 0.2, 0.2, 0.2, 0.0, 0.012, 0.008, 0.03, 0.2, 0.2, 0.0, 0.0]
+    leader = [0.2] * 7 + [0.0, 0.0] + [0.2] * 4
+    m = episode_metrics(build(truth(s, follower_speed_mps=f, leader_speed_mps=g)
+                              for s, (f, g) in enumerate(zip(follower, leader))))["following"]
+    assert (m["follower_stops"], m["leader_stops"]) == (2, 1)
 
 
 def test_lost_spans_and_reacquire_times_are_exact():

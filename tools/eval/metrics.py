@@ -79,6 +79,21 @@ class MetricsConfig:
 # --- small helpers ------------------------------------------------------------------------
 
 
+STOP_MPS = (0.01, 0.05)  # a stop: below the first speed after having been above the second since the last one
+
+
+def _stops(speed: np.ndarray) -> int:
+    """How many times a robot came to rest (with hysteresis: a crawl that flickers about 0.01 is one stop)."""
+    rest, moving = STOP_MPS
+    count, under_way = 0, False
+    for v in speed:
+        if under_way and v < rest:
+            count, under_way = count + 1, False
+        elif v > moving:
+            under_way = True
+    return count
+
+
 def _r(value) -> Optional[float]:
     """A float for JSON: rounded, None for missing or non-finite."""
     if value is None:
@@ -143,6 +158,7 @@ class Frames:
     offset: np.ndarray  # truth.lane_offset_m, NaN where the sim had none (off the road)
     heading: np.ndarray  # truth.lane_heading_rad, NaN where none
     speed: np.ndarray
+    leader_speed: np.ndarray
     in_intersection: np.ndarray  # the follower on an intersection tile (no lane lines painted there)
 
     @classmethod
@@ -161,6 +177,7 @@ class Frames:
             offset=np.array([nan if x.lane_offset_m is None else x.lane_offset_m for x in tr], dtype=float),
             heading=np.array([nan if x.lane_heading_rad is None else x.lane_heading_rad for x in tr], dtype=float),
             speed=np.array([x.follower_speed_mps for x in tr], dtype=float),
+            leader_speed=np.array([x.leader_speed_mps for x in tr], dtype=float),
             in_intersection=np.array([x.follower_in_intersection for x in tr], dtype=bool),
         )
 
@@ -346,6 +363,12 @@ def following_metrics(ep: Episode, fr: Frames, config: MetricsConfig) -> dict:
         "gap_error_mean_m": _r(error.mean()) if error.size else None,
         "gap_error_rmse_m": _r(np.sqrt(np.mean(error**2))) if error.size else None,
         "in_band": _r(in_band.mean()) if error.size else None,
+        # Where the rest went: nearer than the band (a late stop) or farther (fallen behind)
+        "below_band": _r((error < -config.gap_band_m).mean()) if error.size else None,
+        "above_band": _r((error > config.gap_band_m).mean()) if error.size else None,
+        # Stop-and-go: the follower's stops against the leader's (each comes to rest once per stop)
+        "follower_stops": _stops(fr.speed[scored]),
+        "leader_stops": _stops(fr.leader_speed[scored]),
         "lost_s": _r(fr.dt[lost].sum()), "lost_spans": spans,
         "reacquire_mean_s": _r(np.mean(reacquire)) if reacquire else None,
         "reacquire_max_s": _r(max(reacquire)) if reacquire else None,
@@ -556,6 +579,11 @@ def suite_metrics(episodes: list[dict]) -> dict:
         "collisions": sum(_values(ok, "safety", "collisions")),
         "off_road": sum(_values(ok, "safety", "off_road")),
         "in_band_mean": _mean(_values(ok, "following", "in_band")),
+        "below_band_mean": _mean(_values(ok, "following", "below_band")),
+        "above_band_mean": _mean(_values(ok, "following", "above_band")),
+        "follower_stops_total": sum(_values(ok, "following", "follower_stops")),
+        "leader_stops_total": sum(_values(ok, "following", "leader_stops")),
+        "follower_intersections_total": sum(r.get("follower_intersections", 0) for r in routes),
         "gap_rmse_mean_m": _mean(_values(ok, "following", "gap_error_rmse_m")),
         "lost_s_total": _r(sum(_values(ok, "following", "lost_s"))),
         "survival_s_total": _r(sum(_values(ok, "lane", "survival_s"))),

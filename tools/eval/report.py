@@ -133,6 +133,13 @@ def summary_table(summary: Mapping) -> list[str]:
          "– (not counted in these recordings)" if s.get("guesses") is None else str(s["guesses"]), ""),
         ("gap in band, mean over episodes", _f(in_band, 1, 100, " %"),
          _goal(in_band, GOALS["in_band"])),
+        ("... nearer than the band / farther, mean", f"{_f(s.get('below_band_mean'), 1, 100, ' %')} / "
+         f"{_f(s.get('above_band_mean'), 1, 100, ' %')}", ""),
+        # Without stop-and-go the follower comes to rest about once per leader stop (behind it) and once per
+        # stop line of its own (the rules' stop, where the suite asks for one).
+        ("stops: the follower's / the leader's + the follower's intersections",
+         f"{s.get('follower_stops_total', '–')} / {s.get('leader_stops_total', '–')} + "
+         f"{s.get('follower_intersections_total', '–')}", ""),
         ("gap RMSE, mean", _f(s.get("gap_rmse_mean_m"), 3, unit=" m"), ""),
         ("collisions", str(s.get("collisions", "–")), ""),
         ("off-road", str(s.get("off_road", "–")), ""),
