@@ -82,6 +82,11 @@ fit:
   # 0.3 deg better on curves (median, recorded drives) and cost 40 ms a frame instead of 10 under load.
   bend_starts: [[0, 0]]
   min_points: 3           # fewer inlier points than this: no estimate
+  # A white edge may be the far side of the road (lane.far_white_shift_m left of our own edge): on a sharp
+  # right bend our own white line is a triangle in the corner and the camera sees only the far one. Taken
+  # for our right edge it outvoted the yellow dashes: in the closed loop (realistic suite, seed 11) 34 % of
+  # curve frames were "wrong_way" (no estimate) with the robot on the lane centre.
+  far_white: true
   min_road_fraction: 0.3  # of the near ground that looks like road; less means off the road
   wrong_way_margin_m: 0.05  # yellow this far right of white means we face the other way
   wrong_way_range_m: 0.6  # only lines this close count for that test

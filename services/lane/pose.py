@@ -21,6 +21,7 @@ from typing import Optional
 import numpy as np
 
 YELLOW, WHITE = 0, 1
+FAR_WHITE_MARGIN_M = 0.03  # a pose this near the yellow line (or past it) fits no white as the far edge
 
 
 @dataclass
@@ -141,6 +142,15 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     mid_x = (seg_a[:, 0] + seg_b[:, 0]) / 2
     seg_w = np.linalg.norm(seg_b - seg_a, axis=1) / (1.0 + (mid_x / fp["near_scale_m"]) ** 2)
     seg_w = np.where(mid_x <= fp["max_point_distance_m"], seg_w, 0.0)
+    far = fp["far_white"]
+    if far:
+        # A white edge may be the road's far side (the other lane's white line) instead of our own: on a
+        # right bend it is the only white in view. Each white segment votes both ways; each white point
+        # is fitted as whichever of the two its pose puts it nearer to.
+        white_seg = seg_off != lane["yellow_m"]
+        seg_a, seg_b = np.concatenate((seg_a, seg_a[white_seg])), np.concatenate((seg_b, seg_b[white_seg]))
+        seg_off = np.concatenate((seg_off, seg_off[white_seg] + lane["far_white_shift_m"]))
+        seg_w = np.concatenate((seg_w, seg_w[white_seg]))
     x = vote(seg_a, seg_b, seg_off, seg_w, fp)
     if x is None:
         return none
@@ -152,14 +162,26 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     # start from each pair of (ahead, behind) curvatures the map has.
     starts = fp["bend_starts"] if behind else [[k0] for k0 in fp["curvature_starts"]]
     best = None
+    o_far = np.where(kind == WHITE, o + lane["far_white_shift_m"], o) if far else None
+
+    def nearer(xk):
+        """Each white point's offset: our edge's, or the far edge's where the pose puts it nearer that. Not
+        for a pose near or past the yellow line: facing against the lane, the white on our left would be
+        taken for the far edge of a road we drove in the wrong lane of."""
+        if o_far is None or xk[0] > lane["yellow_m"] - FAR_WHITE_MARGIN_M:
+            return o
+        return np.where(np.abs(_residuals(q, o_far, xk)) < np.abs(_residuals(q, o, xk)), o_far, o)
+
     for ks in starts:
         xk = np.array([x[0], x[1], *ks], dtype=float)
+        ok = nearer(xk)
         for gate in fp["gates_m"]:
-            keep = np.abs(_residuals(q, o, xk)) <= gate
+            keep = np.abs(_residuals(q, ok, xk)) <= gate
             if keep.sum() < fp["min_points"]:
                 break
-            xk = _solve(q[keep], o[keep], w[keep], xk, fp)
-        r = _residuals(q, o, xk)
+            xk = _solve(q[keep], ok[keep], w[keep], xk, fp)
+            ok = nearer(xk)
+        r = _residuals(q, ok, xk)
         cost = float(np.sum(w * np.minimum(r ** 2, fp["gate_m"] ** 2)) + np.sum((fp["curvature_prior"] * xk[2:]) ** 2))
         if best is None or cost < best[0]:
             best = (cost, xk, r)
