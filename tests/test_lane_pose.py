@@ -29,7 +29,8 @@ def _right_bend_view(e: float = 0.0):
     kinds = np.concatenate((np.full(len(yellow), pose.YELLOW), np.full(2 * len(wx), pose.WHITE)))
     seg_a = np.vstack((yellow - [0.02, 0.0], near_edge[:-1:3], far_edge[:-1:3]))
     seg_b = np.vstack((yellow + [0.02, 0.0], near_edge[1::3], far_edge[1::3]))
-    seg_off = np.concatenate((np.full(len(yellow), LANE["yellow_m"]), np.full(len(near_edge[:-1:3]), LANE["white_outer_m"]),
+    seg_off = np.concatenate((np.full(len(yellow), LANE["yellow_m"]),
+                              np.full(len(near_edge[:-1:3]), LANE["white_outer_m"]),
                               np.full(len(far_edge[:-1:3]), LANE["white_inner_m"])))
     return points, offsets, kinds, seg_a, seg_b, seg_off
 
