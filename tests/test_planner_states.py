@@ -339,6 +339,26 @@ def test_the_rules_pause_at_the_line_holds_even_with_the_turn_known():
     assert 1.0 + 0.4 < rig.t - arrived < 1.0 + 0.8
 
 
+@pytest.mark.parametrize("at_a_line", [False, True])
+def test_a_leader_lost_standing_is_held_to_in_the_lane_but_not_at_an_intersection(at_a_line):
+    # In the lane a leader last seen standing may be parked side on out of ArUco's view: we stay behind where
+    # it stood. At an intersection it is crossing: regress_4way_adam seed 11, the leader moved off from its
+    # line and out of view within the trail's half second of speed, and the hold kept the follower 1 s at
+    # its own line with its turn known.
+    rig = Rig()
+    rig.run(1.0)
+    rig.place_leader(0.5, 0.0)
+    if at_a_line:
+        rig.stop_at = rig.p.odom.distance + 0.6  # a stop line in view, between us and the leader
+    rig.run(1.0)
+    rig.leader_at = None
+    rig.run(rig.params.trackers.hold_s + 0.1)
+    held = rig.p._standing_leader_gap(rig.t, rig.p.odom.pose)
+    assert (held is None) == at_a_line
+    if not at_a_line:
+        assert 0.3 < held < 0.5 and rig.cmd.linear_mps < 0.05  # the gap along its trail: we stay put
+
+
 def test_the_search_gives_up_once_the_lane_is_lost_and_stays_given_up_until_the_leader_is_seen():
     # regress_4way_adam with DOLO: the search drove on past a bend it did not see, off the road, into a barrier.
     rig = Rig("trail.enabled=false")  # no trail to steer by: only the lane

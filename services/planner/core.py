@@ -209,10 +209,15 @@ class Planner:
         return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
 
     def _standing_leader_gap(self, now: float, pose: Pose) -> Optional[float]:
-        """Out of view for at most ``leader.standing_hold_s`` after it was last seen standing: the gap along
-        its trail to that last fix, where it still is as far as we know. Else None."""
+        """In the lane (not at an intersection), out of view for at most ``leader.standing_hold_s`` after it was
+        last seen standing: the gap along its trail to that last fix, where it still is as far as we know.
+        Else None. Not at an intersection: the follower stops at its line there anyway, and a leader there is
+        crossing, not parked in our lane (moving off from its line and out of view within the trail's half
+        second of speed, it read as standing and held the follower 1 s at its own line: regress_4way_adam
+        seed 11)."""
         lp = self.p.leader
-        if self.leader is not None or self._measured_at is None or now - self._measured_at > lp.standing_hold_s:
+        if (self.leader is not None or self._measured_at is None or now - self._measured_at > lp.standing_hold_s
+                or self.fsm.state not in IN_LANE_BENDS or self._at_intersection(now)):
             return None
         speed = self.trail.leader_speed(self._measured_at)
         along = self.trail.gap_along(pose)
