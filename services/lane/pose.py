@@ -21,7 +21,8 @@ from typing import Optional
 import numpy as np
 
 YELLOW, WHITE = 0, 1
-FAR_WHITE_MARGIN_M = 0.03  # a pose this near the yellow line (or past it) fits no white as the far edge
+FAR_WHITE_MARGIN_M = 0.03  # a pose this near the yellow line (or past it) fits no white as the far edge ...
+FAR_WHITE_MAX_HEADING = math.radians(30.0)  # ... nor one turned more than this from the lane
 
 
 @dataclass
@@ -167,8 +168,10 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     def nearer(xk):
         """Each white point's offset: our edge's, or the far edge's where the pose puts it nearer that. Not
         for a pose near or past the yellow line: facing against the lane, the white on our left would be
-        taken for the far edge of a road we drove in the wrong lane of."""
-        if o_far is None or xk[0] > lane["yellow_m"] - FAR_WHITE_MARGIN_M:
+        taken for the far edge of a road we drove in the wrong lane of. Nor for a pose turned far from the
+        lane: there the far edge explained a white line with the robot 64 deg off (closed loop, robotarium2
+        and loop_dyn_duckiebots seed 11: confident estimates that steered it over the lines)."""
+        if o_far is None or xk[0] > lane["yellow_m"] - FAR_WHITE_MARGIN_M or abs(xk[1]) > FAR_WHITE_MAX_HEADING:
             return o
         return np.where(np.abs(_residuals(q, o_far, xk)) < np.abs(_residuals(q, o, xk)), o_far, o)
 
