@@ -51,3 +51,21 @@ def test_taken_for_our_own_edge_the_far_white_outvotes_the_yellow():
     # in the closed loop), or a lane 0.5 m to the left.
     fitted = _fit(_right_bend_view(), far_white=False)
     assert not fitted.valid or abs(fitted.lateral_m) > 0.1
+
+
+def _turned(view, heading_rad: float):
+    """The same markings seen by a robot turned ``heading_rad`` left of the lane (points rotate the other way)."""
+    c, s = np.cos(-heading_rad), np.sin(-heading_rad)
+    rot = np.array([[c, -s], [s, c]])
+    points, offsets, kinds, seg_a, seg_b, seg_off = view
+    return points @ rot.T, offsets, kinds, seg_a @ rot.T, seg_b @ rot.T, seg_off
+
+
+def test_the_far_edge_is_read_only_for_a_pose_near_the_lanes_direction():
+    # In the closed loop the far-edge reading explained white lines with the robot 64 deg off the lane,
+    # confidently, and steered it over the lines (robotarium2, loop_dyn_duckiebots seed 11). Within 30 deg
+    # it is read; beyond, the white is our own edge again, as before fit.far_white.
+    near = _fit(_turned(_right_bend_view(), np.radians(20)))
+    assert near.valid and near.heading_rad == pytest.approx(np.radians(20), abs=0.03)
+    far = _fit(_turned(_right_bend_view(), np.radians(60)))
+    assert not (far.valid and far.heading_rad == pytest.approx(np.radians(60), abs=0.1))
