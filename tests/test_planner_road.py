@@ -213,3 +213,14 @@ def _path_lead_in(*sets: str) -> float:
 def test_the_intersection_path_is_laid_along_the_grid_road_not_our_heading():
     assert _path_lead_in() == pytest.approx(0.0, abs=0.02)  # along the road, not along our drifted heading
     assert _path_lead_in("road.use_grid=false") == pytest.approx(-0.2, abs=0.02)
+
+
+def test_the_road_at_a_line_is_the_grid_direction_the_lane_estimate_points_to():
+    # robotarium2 seed 11: the follower reached its stop line 54 deg off the road; the grid direction nearest
+    # its heading was the cross street, and its STRAIGHT went along that, off the road. The lane estimate
+    # (heading +0.94 rad, right here) only has to pick which of the four directions.
+    p = planner()
+    pose = Pose(0.0, 0.0, math.radians(54))
+    on_lane = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, heading_rad=math.radians(54), confidence=0.8)
+    assert p.lanes.grid_lane(pose, 0.0, on_lane)[0] == pytest.approx(0.0, abs=1e-6)
+    assert p.lanes.grid_lane(pose, 0.0)[0] == pytest.approx(math.pi / 2, abs=1e-6)  # no estimate: our heading's

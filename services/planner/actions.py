@@ -71,10 +71,11 @@ class EnterActions:
         """Lay the Bézier path for ``action`` through the intersection ahead, from the stop line."""
         ip = self.p.intersection
         rem = self.stop_lines.remaining(self.odom.distance) or 0.0
-        # The road is the grid direction nearest our heading (we are within 45 degrees of it at a stop line,
-        # where the lane estimate itself is weakest); the lane centre is where good estimates last put it.
+        # The road is the grid direction nearest the lane estimate's road (only which of four it is: the
+        # estimate is weakest at a stop line), or nearest our heading without one; the lane centre is where
+        # good estimates last put it.
         if self.p.road.use_grid:
-            road, offset = self.lanes.grid_lane(pose, self.odom.distance)
+            road, offset = self.lanes.grid_lane(pose, self.odom.distance, lane)
         else:
             road = pose.theta - (lane.heading_rad if lane.valid else 0.0)
             offset = self.lanes.grid.offset_of(pose.x, pose.y, road, self.odom.distance, self.p.road.memory_m)

@@ -63,7 +63,7 @@ class CommandLaw:
         if state in sm.MANOEUVRES and path is not None:
             omega_max = self.p.lane.omega_max
             return v, clamp(v * path.curvature(pose), -omega_max, omega_max)
-        virtual = self._approach_lane(pose) if state == sm.APPROACHING_INTERSECTION else None
+        virtual = self._approach_lane(pose, lane) if state == sm.APPROACHING_INTERSECTION else None
         kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None else None
         if virtual is not None:
             # The last stretch to a stop line is straight road along the grid. The leader's trail turns
@@ -120,11 +120,11 @@ class CommandLaw:
             v_target = min(v_target, sp.turn_mps if catch_up is None else sp.catch_up_mps.of(catch_up))
         return v_target
 
-    def _approach_lane(self, pose: Pose) -> Optional[tuple[float, float]]:
+    def _approach_lane(self, pose: Pose, lane: schema.LaneEstimate) -> Optional[tuple[float, float]]:
         """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
         if not self.p.road.approach_on_grid:
             return None
-        road, offset = self.lanes.grid_lane(pose, self.odom.distance)
+        road, offset = self.lanes.grid_lane(pose, self.odom.distance, lane)
         return None if offset is None else (offset, wrap_angle(pose.theta - road))
 
     def _trail_curvature(self) -> Optional[float]:

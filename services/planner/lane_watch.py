@@ -57,9 +57,14 @@ class LaneWatch:
         d = lane.lateral_offset_m  # the lane centre is d to our right
         self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance, road)
 
-    def grid_lane(self, pose: Pose, distance: float) -> tuple[float, Optional[float]]:
-        """The grid road nearest our heading, and our offset from the remembered lane centre (None: too old)."""
-        road = self.grid.road(pose.theta)
+    def grid_lane(self, pose: Pose, distance: float,
+                  lane: Optional[schema.LaneEstimate] = None) -> tuple[float, Optional[float]]:
+        """The grid road we are on, and our offset from the remembered lane centre (None: too old). The road is
+        the grid direction nearest the one a valid ``lane`` estimate puts the road in, else nearest our
+        heading: a follower that reached its stop line 54 deg off the road (robotarium2 seed 11) had the cross
+        street nearer its heading, laid its STRAIGHT along it and left the road."""
+        hint = pose.theta - lane.heading_rad if lane is not None and lane.valid else pose.theta
+        road = self.grid.road(hint)
         return road, self.grid.offset_of(pose.x, pose.y, road, distance, self.p.memory_m)
 
     def new_street(self) -> None:
