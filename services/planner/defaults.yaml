@@ -66,9 +66,10 @@ gap:
   # A stopping envelope under the gap controller: never faster than (gap - standstill_m) / stop_time_s, so
   # that if the leader stopped dead now we would come to rest no nearer than standstill_m. stop_time_s is how
   # long we keep rolling after a command to stop: the robot's dead time and speed lag (robot.delay_s 0.15 +
-  # tau_v_s 0.20) and a frame's margin. The controller's closing rate comes a few frames late (the filter), and
-  # a leader that stopped for 2 s (the realistic suite) left the follower at 0.29-0.33 m, below the band's
-  # lower edge (0.35), 12 % of the time. At the leader's 0.20 m/s the envelope asks for 0.45 m: the target.
+  # tau_v_s 0.20) and a frame's margin. The controller's closing rate comes a few frames late (the filter): a
+  # leader stopping for 2 s (the realistic suite) left the follower at 0.29-0.33 m, below the band's lower
+  # edge (0.35); the suite was below the band 12 % of the time (8 % with the envelope and the changes beside
+  # it, README). At the leader's 0.20 m/s the envelope asks for 0.45 m: the target.
   standstill_m: 0.37
   stop_time_s: 0.45
 
