@@ -489,6 +489,10 @@ class TypedPublisher:
         self.node, self.topic, self.key, self._zpub = node, topic, key, zpub
         self.sent = 0
 
+    def has_subscribers(self) -> bool:
+        """Whether a subscriber on the bus matches this key now (Zenoh's matching status)."""
+        return bool(self._zpub.matching_status.matching)
+
     def put(self, msg: schema.Message) -> None:
         if not isinstance(msg, self.topic.type):
             raise TypeError(f"{self.key} carries {self.topic.type.__name__}, not {type(msg).__name__}")

@@ -226,6 +226,17 @@ class SimService:
             return STOP
         return cmd
 
+    def _await_subscribers(self, timeout_s: float) -> None:
+        """Lockstep: hold the first frame until something subscribes to the camera (at most ``timeout_s``).
+        A session that has just opened may not know the router's subscribers yet; a first frame put then
+        reaches no one, its Command never comes, and the step it times out to (STOP) makes two runs of the
+        same seed differ (tests/test_sim_service.py saw it as a flaky failure)."""
+        deadline = time.monotonic() + timeout_s
+        while not self.images.has_subscribers() and time.monotonic() < deadline and self.node.ok():
+            self.node.sleep(0.02)
+        if not self.images.has_subscribers():
+            log.info("no camera subscriber after %.1f s: starting anyway", timeout_s)
+
     # main loop
 
     def run(self) -> int:
@@ -233,6 +244,8 @@ class SimService:
         exit_on_done = self.params.exit_on_done
         autopilot = self.world.autopilot is not None
         period = 1.0 / self.params.camera.frame_rate
+        if self.clock == "lockstep":
+            self._await_subscribers(self.params.lockstep_timeout_s)
         next_tick = time.monotonic()
         while self.node.ok():
             while self.control.pending():
