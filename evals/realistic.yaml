@@ -3,8 +3,9 @@ description: >
   A leader that behaves like a robot: it pauses 1 s at every stop line, stops for 2 s about every 12 s and
   changes speed about every 6 s (+/- 40 %), on the six paper maps and four maps of the installed package the
   planner was never tuned on (4way, TTIC_ripltown, robotarium1, robotarium2), on seeds no tuning used.
-  Lockstep, and four episodes in realtime; both trackers fused: ArUco cannot see a leader that stops side on just round a bend (its
-  marker faces away), and with ArUco alone the follower ran into it twice in twelve episodes.
+  Lockstep, and four episodes in realtime; both trackers fused: ArUco cannot see a leader that stops side
+  on just round a bend (its marker faces away), and with ArUco alone the follower ran into it twice in
+  twelve episodes.
 defaults:
   route: random:6
   trackers: [aruco, dolo]

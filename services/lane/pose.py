@@ -166,25 +166,28 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     o_far = np.where(kind == WHITE, o + lane["far_white_shift_m"], o) if far else None
 
     def nearer(xk):
-        """Each white point's offset: our edge's, or the far edge's where the pose puts it nearer that. Not
-        for a pose near or past the yellow line: facing against the lane, the white on our left would be
-        taken for the far edge of a road we drove in the wrong lane of. Nor for a pose turned far from the
-        lane: there the far edge explained a white line with the robot 64 deg off (closed loop, robotarium2
-        and loop_dyn_duckiebots seed 11: confident estimates that steered it over the lines)."""
+        """(Each white point's offset, the residuals with it): our edge's, or the far edge's where the pose
+        puts it nearer that. Not for a pose near or past the yellow line: facing against the lane, the white
+        on our left would be taken for the far edge of a road we drove in the wrong lane of. Nor for a pose
+        turned far from the lane: there the far edge explained a white line with the robot 64 deg off
+        (closed loop, robotarium2 and loop_dyn_duckiebots seed 11: confident estimates that steered it over
+        the lines)."""
+        r_own = _residuals(q, o, xk)
         if o_far is None or xk[0] > lane["yellow_m"] - FAR_WHITE_MARGIN_M or abs(xk[1]) > FAR_WHITE_MAX_HEADING:
-            return o
-        return np.where(np.abs(_residuals(q, o_far, xk)) < np.abs(_residuals(q, o, xk)), o_far, o)
+            return o, r_own
+        r_far = _residuals(q, o_far, xk)
+        far_nearer = np.abs(r_far) < np.abs(r_own)
+        return np.where(far_nearer, o_far, o), np.where(far_nearer, r_far, r_own)
 
     for ks in starts:
         xk = np.array([x[0], x[1], *ks], dtype=float)
-        ok = nearer(xk)
+        ok, r = nearer(xk)
         for gate in fp["gates_m"]:
-            keep = np.abs(_residuals(q, ok, xk)) <= gate
+            keep = np.abs(r) <= gate
             if keep.sum() < fp["min_points"]:
                 break
             xk = _solve(q[keep], ok[keep], w[keep], xk, fp)
-            ok = nearer(xk)
-        r = _residuals(q, ok, xk)
+            ok, r = nearer(xk)
         cost = float(np.sum(w * np.minimum(r ** 2, fp["gate_m"] ** 2)) + np.sum((fp["curvature_prior"] * xk[2:]) ** 2))
         if best is None or cost < best[0]:
             best = (cost, xk, r)

@@ -54,9 +54,7 @@ class CommandLaw:
             return 0.0, 0.0
         action = path.path.action if path is not None else None
         v_target = self._target_speed(state, leader, gap_in_bend, leader_crossing,
-                                      catch_up=action if catching_up else None)
-        if standing_gap_m is not None:
-            v_target = min(v_target, self.stopping_speed(standing_gap_m, self.p.gap.standstill_m))
+                                      catch_up=action if catching_up else None, standing_gap_m=standing_gap_m)
         if searching and state == sm.MOVING_IN_LANE:
             v_target = min(v_target, self.p.leader.search_mps)
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)
@@ -87,8 +85,10 @@ class CommandLaw:
         return max(0.0, (gap_m - standstill_m) / self.p.gap.stop_time_s)
 
     def _target_speed(self, state: str, leader: Optional[Leader], gap_in_bend: Optional[tuple[float, float]],
-                      leader_crossing: bool = False, catch_up: Optional[str] = None) -> float:
-        """``catch_up``: the manoeuvre under way while the leader is farther than the band, else None."""
+                      leader_crossing: bool = False, catch_up: Optional[str] = None,
+                      standing_gap_m: Optional[float] = None) -> float:
+        """``catch_up``: the manoeuvre under way while the leader is farther than the band, else None.
+        ``standing_gap_m``: as ``command`` has it."""
         sp = self.p.speed
         if leader is None and catch_up is not None:
             v_target = sp.catch_up_mps.of(catch_up)  # out of view round the turn, and at least this far ahead
@@ -114,6 +114,8 @@ class CommandLaw:
             # Rolling, the leader is (mostly) crossing out of our way: only "too close" is kept from it then.
             gap_m = gap_in_bend[0] if gap_in_bend is not None else leader.distance_m
             v_target = min(v_target, self.stopping_speed(gap_m, gp.too_close_m if rolling else gp.standstill_m))
+        elif standing_gap_m is not None:  # out of view, where it last stood
+            v_target = min(v_target, self.stopping_speed(standing_gap_m, gp.standstill_m))
         if state == sm.APPROACHING_INTERSECTION:
             v_target = min(v_target, sp.approach_mps)
         if state in sm.MANOEUVRES:

@@ -82,7 +82,6 @@ class Planner:
         self._last_cmd = (0.0, 0.0)
         self._lane_stale = False
         self._red_line_seen_at: Optional[float] = None  # the last frame with a stop line in view
-        self._measured_at: Optional[float] = None  # the frame time of the leader's last measurement
         self.fired: list[tuple[str, str, str]] = []  # the last step's (from, event, to), for logs and tests
 
     # --- inputs that arrive between frames ----------------------------------
@@ -175,8 +174,7 @@ class Planner:
         """The filtered leader; its fixes feed the manoeuvre detector and the trail."""
         self.leader = self.trackers.update(now)
         if self.leader is not None:
-            self._measured_at = self.leader.seen_at
-            self.leader_watch.saw(now, self.odom.distance)
+            self.leader_watch.saw(now, self.odom.distance, self.leader.seen_at)
             self.detector.observe_leader(now, pose, self.leader.distance_m, self.leader.bearing_rad,
                                          self.leader.yaw_rad)
             if self.leader.seen_at >= now:  # measured this frame, not the filter coasting
@@ -215,11 +213,11 @@ class Planner:
         crossing, not parked in our lane (moving off from its line and out of view within the trail's half
         second of speed, it read as standing and held the follower 1 s at its own line: regress_4way_adam
         seed 11)."""
-        lp = self.p.leader
-        if (self.leader is not None or self._measured_at is None or now - self._measured_at > lp.standing_hold_s
+        lp, measured_at = self.p.leader, self.leader_watch.measured_at
+        if (self.leader is not None or measured_at is None or now - measured_at > lp.standing_hold_s
                 or self.fsm.state not in IN_LANE_BENDS or self._at_intersection(now)):
             return None
-        speed = self.trail.leader_speed(self._measured_at)
+        speed = self.trail.leader_speed(measured_at)
         along = self.trail.gap_along(pose)
         return along[0] if speed is not None and speed < lp.standing_mps and along is not None else None
 

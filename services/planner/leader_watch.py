@@ -14,6 +14,7 @@ class LeaderWatch:
         self.gap, self.leader = gap, leader
         self.started_at: Optional[float] = None  # the first frame: "unseen" counts from there
         self.last_seen: Optional[float] = None
+        self.measured_at: Optional[float] = None  # the frame time of its last measurement (not the filter coasting)
         self.seen_at_odometer: Optional[float] = None  # the distance driven when it was last seen
         self.started_at_odometer = 0.0
         self.too_close = False
@@ -23,8 +24,8 @@ class LeaderWatch:
         if self.started_at is None:
             self.started_at, self.started_at_odometer = now, odometer
 
-    def saw(self, now: float, odometer: float) -> None:
-        self.last_seen, self.seen_at_odometer = now, odometer
+    def saw(self, now: float, odometer: float, measured_at: float) -> None:
+        self.last_seen, self.seen_at_odometer, self.measured_at = now, odometer, measured_at
         self.search_over = False
 
     def judge_search(self, leader: Optional[Leader], now: float, odometer: float,
