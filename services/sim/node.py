@@ -227,15 +227,19 @@ class SimService:
         return cmd
 
     def _await_subscribers(self, timeout_s: float) -> None:
-        """Lockstep: hold the first frame until something subscribes to the camera (at most ``timeout_s``).
-        A session that has just opened may not know the router's subscribers yet; a first frame put then
-        reaches no one, its Command never comes, and the step it times out to (STOP) makes two runs of the
-        same seed differ (tests/test_sim_service.py saw it as a flaky failure)."""
+        """Lockstep: hold the first frame until something subscribes to the camera and to the truth (at most
+        ``timeout_s``). A session that has just opened may not know the router's subscribers yet; a first
+        frame put then reaches no one, its Command never comes, and the step it times out to (STOP) makes two
+        runs of the same seed differ (tests/test_sim_service.py saw it as a flaky failure; waiting on the
+        camera alone, the truth's first frame was still lost). With no truth subscriber at all (no recorder)
+        the start waits ``timeout_s``."""
+        publishers = (self.images, self.truths)
         deadline = time.monotonic() + timeout_s
-        while not self.images.has_subscribers() and time.monotonic() < deadline and self.node.ok():
+        while not all(p.has_subscribers() for p in publishers) and time.monotonic() < deadline and self.node.ok():
             self.node.sleep(0.02)
-        if not self.images.has_subscribers():
-            log.info("no camera subscriber after %.1f s: starting anyway", timeout_s)
+        missing = [p.key for p in publishers if not p.has_subscribers()]
+        if missing:
+            log.info("no subscriber on %s after %.1f s: starting anyway", ", ".join(missing), timeout_s)
 
     # main loop
 
