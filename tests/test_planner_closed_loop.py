@@ -188,3 +188,23 @@ def test_a_leader_out_of_view_for_long_after_its_turn_is_searched_for_not_given_
     assert not any(entry[1] == "leader_lost" for entry in log)
     assert min(entry[3] for entry in blind_frames[100:]) > 0.1  # still driving, 3.3 s into the blind spell
     assert max(entry[3] for entry in blind_frames[100:]) <= planner.p.leader.search_mps + 1e-9
+
+
+@pytest.mark.parametrize("drift_deg", [14.0, -14.0])
+def test_a_trail_skewed_by_odometry_drift_is_not_followed_off_the_lane(drift_deg):
+    # realistic suite, robotarium2 and regress_4way_adam seed 11: out of a RIGHT turn our odometry's heading
+    # had drifted, and the leader's trail ahead with it; steering on it at catch-up speed the follower drove
+    # on 14 deg off the lane, which the lane estimate said, and over the line. Here the drift is put in at
+    # once, with the leader ahead on the straight before a bend.
+    def hook(i, world, planner):
+        if i == 60:
+            planner.odom.pose.theta += math.radians(drift_deg)
+
+    road = [("straight", 2.0), ("curve", "RIGHT"), ("straight", 2.0)]
+    worst = {}
+    for name, sets in (("guarded", []), ("trail only", ["trail.lane_guard_m=1.0"])):
+        world, planner, log = drive(road, 14.0, hook=hook, sets=sets, leader_speed=0.3)
+        assert not world.collided
+        worst[name] = max(abs(entry[4]) for entry in log[60:])
+    assert worst["trail only"] > 0.075, worst  # the case: the trail alone leads it 8 cm off
+    assert worst["guarded"] < 0.065, worst

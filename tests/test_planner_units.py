@@ -6,13 +6,15 @@ import math
 
 import pytest
 
+from services.planner import params as planner_params
 from services.planner.control import PID, GapController, LaneController, RateLimiter
 from services.planner.manoeuvre import ActionQueue, ManoeuvreDetector
 from services.planner.trackers import KF1D, Policy, TrackerPolicy
 from services.planner.turns import LEFT, RIGHT, STRAIGHT, PurePursuit, intersection_curve, plan_through
 from shared import schema
+from shared.contract import FOLLOWER_RESPONSE
 from shared.geometry import wrap_angle
-from shared.odometry import Odometry, Pose
+from shared.odometry import Actuator, Odometry, Pose
 
 DT = 1.0 / 30.0
 TILE, C = 0.585, 0.117
@@ -75,6 +77,53 @@ def test_lane_pid_does_not_steer_or_integrate_standing_still():
     ctl = lane_ctl()
     assert ctl.update(0.1, 0.2, 0.0, DT) == 0.0
     assert ctl.pid.integral == 0.0
+
+
+def lagged_lane(ctl: LaneController, d0: float, phi0: float, v: float, kappa: float, seconds: float) -> list[float]:
+    """As unicycle_lane, with the robot's response to the commands in the loop (dead time, then lags), as the
+    sim's DB18 model and the real robot have it: the offsets, frame by frame."""
+    robot = Actuator(FOLLOWER_RESPONSE.delay_s, FOLLOWER_RESPONSE.tau_v_s, FOLLOWER_RESPONSE.tau_w_s)
+    for _ in range(30):
+        robot.step(v, 0.0, DT)  # already rolling at v
+    d, phi, trace = d0, phi0, []
+    for _ in range(int(seconds / DT)):
+        v_now, omega_now = robot.step(v, ctl.update(d, phi, v, DT), DT)
+        d += v_now * math.sin(phi) * DT
+        phi += (omega_now - v_now * kappa) * DT
+        trace.append(d)
+    return trace
+
+
+def shipped_lane_ctl(**changes) -> LaneController:
+    """The lane controller with the planner's defaults (``changes``: lane parameters replaced)."""
+    lp = planner_params.load(sets=[f"lane.{k}={v}" for k, v in changes.items()]).lane
+    return LaneController(lp.kp, lp.ki, lp.kd, lp.lookahead_m, lp.omega_max, lp.i_limit, lp.d_tau_s,
+                          lp.min_speed_mps, lp.schedule_mps)
+
+
+@pytest.mark.parametrize("v", [0.2, 0.25, 0.45])
+def test_with_the_robots_lag_the_lane_loop_settles_at_any_speed(v):
+    # robotarium2 seed 11 (realistic suite): 6 cm off and turned 19 deg out, approaching its line at 0.25 m/s,
+    # the follower weaved to -41 and +52 deg and over the lines; the same in this loop with the old gains.
+    start = (0.063, math.radians(18.8))
+    old = lagged_lane(shipped_lane_ctl(lookahead_m=0.15, schedule_mps=0.0), *start, v, 0.0, 6.0)
+    assert max(abs(d) for d in old[-60:]) > 0.05, "the old gains ring on (the case)"
+    trace = lagged_lane(shipped_lane_ctl(), *start, v, 0.0, 6.0)
+    assert max(abs(d) for d in trace) < 0.13  # the heading out carries it on at first, the lag before it acts
+    assert max(abs(d) for d in trace[-60:]) < 0.025, f"still {max(abs(d) for d in trace[-60:]):.3f} m off"
+
+
+@pytest.mark.parametrize("kappa", [1 / 0.409, -1 / 0.175])
+def test_with_the_robots_lag_a_curve_at_cruise_is_held(kappa):
+    trace = lagged_lane(shipped_lane_ctl(), 0.0, 0.0, 0.2, kappa, 6.0)
+    assert max(abs(d) for d in trace) < 0.08 and abs(trace[-1]) < 0.03
+
+
+def test_the_lane_gains_fall_and_the_look_ahead_grows_above_the_schedule_speed():
+    ctl = shipped_lane_ctl()
+    assert ctl.scale(0.1) == ctl.scale(ctl.schedule_mps) == 1.0
+    assert ctl.scale(2 * ctl.schedule_mps) == pytest.approx(2.0)
+    assert ctl.error(0.0, 0.1, 2 * ctl.schedule_mps) == pytest.approx(2 * ctl.error(0.0, 0.1, 0.1))
 
 
 # --- gap controller ------------------------------------------------------------

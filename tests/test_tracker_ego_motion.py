@@ -147,7 +147,8 @@ def test_a_leader_cut_by_the_images_side_and_placed_farther_each_frame_does_not_
     # out to another robot 1 m ahead, the follower sped up to close that gap and drove into the leader.
     data = json.loads((DATA / "association_loop_dyn_s0_walk.json").read_text())
     frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    loose = _replayed(frames, forward, use_motion=True, params=AssociationParams(range_gate_m=0.12))
+    loose = _replayed(frames, forward, use_motion=True,
+                      params=AssociationParams(range_gate_m=0.12, range_rate_ego_mps=0.35))
     assert any(not is_leader for _, is_leader in loose), "the loose gate walked to another robot (the case)"
     chosen = _replayed(frames, forward, use_motion=True)
     assert sum(not is_leader for _, is_leader in chosen) <= 1, [seq for seq, is_leader in chosen if not is_leader]
@@ -159,7 +160,8 @@ def _at_the_wide_gate_and_the_default(fixture: str) -> tuple[list, list]:
     is taken (the case), and at the default, where only the leader is; both choices returned."""
     data = json.loads((DATA / fixture).read_text())
     frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    wide = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.4))
+    wide = _replayed(frames, forward, use_motion=True,
+                     params=AssociationParams(gate_speed_ego_mps=0.4, range_rate_ego_mps=0.35))
     assert any(not is_leader for _, is_leader in wide), "at 0.4 m/s another robot is taken (the case)"
     chosen = _replayed(frames, forward, use_motion=True)
     assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
@@ -180,6 +182,30 @@ def test_a_leader_cut_by_the_images_side_is_not_traded_for_a_robot_behind_it():
     # placed by DOLO at 0.8 m (truly 0.47); a robot 1 m ahead, just beyond it, continued that new track and
     # was confirmed as the leader; the follower sped after it and touched a cone and the leader.
     _at_the_wide_gate_and_the_default("association_loop_dyn_s1_cut.json")
+
+
+def _lost_leader_then(candidate_x: float, params: AssociationParams = AssociationParams()) -> bool:
+    """A leader locked 0.45 m ahead, driving away at 0.2 m/s for a second, then unseen for 0.9 s (we stand,
+    our motion known): is a robot straight ahead at ``candidate_x`` taken for it, in any of a lock's frames?"""
+    still = CameraMotion(0.0, 0.0, 0.0)
+    assoc = LeaderAssociation(params)
+    for k in range(31):
+        assoc.update([robot(0.45 + 0.2 * k * DT, 0.0)], k * DT, still)
+    last = 30 * DT
+    for k in range(1, 27):
+        assoc.update([], last + k * DT, still)
+    return any(assoc.update([robot(candidate_x, 0.0)], last + (27 + k) * DT, still).index is not None
+               for k in range(int(AssociationParams().confirm_hits)))
+
+
+def test_a_robot_well_beyond_a_leader_lost_for_a_second_is_not_taken_for_it_with_our_motion_known():
+    # realistic, loop_dyn_duckiebots seed 11: the leader lost in an S bend, 0.9 s later DOLO saw a parked robot
+    # 0.4 m beyond where it was (0.79 m against 0.39 m true) and the range gate, grown at 0.35 m/s, took it; the
+    # follower sped after it and ran into it. Here the leader was lost at 0.65 m and is predicted at 0.78 m (its
+    # speed carried on for predict_max_s); a robot 0.37 m beyond that is inside the position gate (0.47 m).
+    assert _lost_leader_then(1.15, AssociationParams(range_rate_ego_mps=0.35)), "at 0.35 m/s it is taken (the case)"
+    assert not _lost_leader_then(1.15)
+    assert _lost_leader_then(0.68)  # the leader, found again after braking to a stop out of view
 
 
 def test_motion_known_grows_the_gate_more_slowly():

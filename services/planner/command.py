@@ -33,9 +33,10 @@ class CommandLaw:
         self.p, self.odom, self.lanes, self.trail = p, odom, lanes, trail
         lp = p.lane
         self.lane_ctl = LaneController(lp.kp, lp.ki, lp.kd, lp.lookahead_m, lp.omega_max, lp.i_limit, lp.d_tau_s,
-                                       lp.min_speed_mps)
+                                       lp.min_speed_mps, lp.schedule_mps)
         self.gap_ctl = GapController(p.gap.target_m, p.gap.band_m, p.gap.kp, p.speed.max_mps, p.gap.rate_gain)
         self.speed = RateLimiter(p.speed.accel_mps2, p.speed.decel_mps2)
+        self.lane_guarding = False  # the lane PID steers instead of the trail (_lane_guard)
 
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
                 path: Optional[PurePursuit], last_omega: float, searching: bool = False,
@@ -62,7 +63,8 @@ class CommandLaw:
             omega_max = self.p.lane.omega_max
             return v, clamp(v * path.curvature(pose), -omega_max, omega_max)
         virtual = self._approach_lane(pose, lane) if state == sm.APPROACHING_INTERSECTION else None
-        kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None else None
+        guarded = self._lane_guard(lane)
+        kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None and not guarded else None
         if virtual is not None:
             # The last stretch to a stop line is straight road along the grid. The leader's trail turns
             # into the intersection there (following it would cut the corner before the line), and the
@@ -78,6 +80,19 @@ class CommandLaw:
             # No estimate this frame: hold the last yaw rate briefly (a dashed line's gap), decaying.
             omega = last_omega * HOLD_DECAY
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
+
+    def _lane_guard(self, lane: schema.LaneEstimate) -> bool:
+        """A good lane estimate says we are leaving the lane (``trail.lane_guard_m``): the lane PID steers, not
+        the trail, until it is back within ``trail.lane_release_m``. No good estimate this frame: the trail (it
+        finishes a bend the leader went round out of view; held on, the PID had nothing to steer by and the
+        follower drove straight on out of a bend: robotarium2 seed 11)."""
+        tp = self.p.trail
+        if lane.valid and lane.status == "ok" and lane.confidence >= tp.lane_guard_confidence:
+            off = abs(self.lane_ctl.error(lane.lateral_offset_m, lane.heading_rad))
+            self.lane_guarding = off >= tp.lane_guard_m or (self.lane_guarding and off > tp.lane_release_m)
+        else:
+            self.lane_guarding = False
+        return self.lane_guarding
 
     def stopping_speed(self, gap_m: float, standstill_m: float) -> float:
         """The fastest we may drive at ``gap_m`` and, were the leader to stop dead now, still come to rest no

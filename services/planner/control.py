@@ -6,6 +6,16 @@ the right-lane centre). Steering on that point instead of on d and phi
 separately keeps the loop stable at any forward speed, even when stopped: with
 omega = -k*y the look-ahead point converges in time 1/(k*L) and d follows it.
 The integral term supplies the steady yaw rate a curve needs.
+
+With the robot's response in the loop (0.15 s dead time, then a 0.25 s lag on
+the yaw rate) the loop's damping falls as speed rises: with d' = v*phi the
+offset obeys d'' = -k*v*d - k*L*d' (plus the lag), and at the gains tuned for
+0.2 m/s it was barely damped there and unstable from about 0.22 m/s (a robot
+starting 19 deg off weaved to -41 and +52 deg at 0.25 m/s; catching up at
+0.45 m/s out of a bend it crossed the lane's lines). Above ``schedule_mps`` the
+gains fall as 1/v and the look-ahead grows as v, which keeps k*v and k*L, so
+the loop in metres of offset behaves at every speed as it does at
+``schedule_mps`` (tests/test_planner_units.py, with the robot's response).
 """
 
 from __future__ import annotations
@@ -58,19 +68,28 @@ class PID:
 
 
 class LaneController:
-    """Yaw rate from a lane estimate: PID on the look-ahead lateral error."""
+    """Yaw rate from a lane estimate: PID on the look-ahead lateral error, gain-scheduled on speed above
+    ``schedule_mps`` (the module docstring; 0: the gains and look-ahead at every speed as given)."""
 
     def __init__(self, kp: float, ki: float, kd: float, lookahead_m: float, omega_max: float,
-                 i_limit: float, d_tau_s: float, min_speed_mps: float):
+                 i_limit: float, d_tau_s: float, min_speed_mps: float, schedule_mps: float = 0.0):
         self.lookahead_m = lookahead_m
         self.min_speed_mps = min_speed_mps
+        self.schedule_mps = schedule_mps
+        self.kp, self.ki = kp, ki
         self.pid = PID(kp, ki, kd, out_limit=omega_max, i_limit=i_limit, d_tau_s=d_tau_s)
 
-    def error(self, lateral_offset_m: float, heading_rad: float) -> float:
-        return lateral_offset_m + self.lookahead_m * math.sin(heading_rad)
+    def scale(self, speed_mps: float) -> float:
+        """How much the look-ahead is stretched (and the gains divided) at this speed."""
+        return max(1.0, speed_mps / self.schedule_mps) if self.schedule_mps > 0 else 1.0
+
+    def error(self, lateral_offset_m: float, heading_rad: float, speed_mps: float = 0.0) -> float:
+        return lateral_offset_m + self.lookahead_m * self.scale(speed_mps) * math.sin(heading_rad)
 
     def update(self, lateral_offset_m: float, heading_rad: float, speed_mps: float, dt: float) -> float:
-        y = self.error(lateral_offset_m, heading_rad)
+        s = self.scale(speed_mps)
+        self.pid.kp, self.pid.ki = self.kp / s, self.ki / s
+        y = self.error(lateral_offset_m, heading_rad, speed_mps)
         # Standing still, there is no curve to integrate against: hold the integral.
         omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps)
         return omega if speed_mps >= self.min_speed_mps else 0.0

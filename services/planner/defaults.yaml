@@ -96,11 +96,19 @@ lane:
   kp: 12.0                    # (rad/s) per metre of look-ahead lateral error
   ki: 6.0
   kd: 0.1
-  lookahead_m: 0.15           # y = d + lookahead*sin(heading) is what is steered to zero
+  # y = d + lookahead*sin(heading) is what is steered to zero. 0.30, not 0.15: with the robot's response in
+  # the loop (0.15 s dead time, 0.25 s yaw lag) k*L = 1.8 rad/s left an offset ringing (at 0.2 m/s it decayed
+  # to 0.84 of itself in 6 s, and a right curve's entry error stayed at 9 cm; with 0.30: 1.6 cm and 2.2 cm
+  # after 6 s; tests/test_planner_units.py). The heading loop k*L = 3.6 rad/s is still damped with the lag.
+  lookahead_m: 0.30
   omega_max: 4.0
   i_limit: 2.0                # integral's share of omega, rad/s (a 0.175 m curve at 0.2 m/s needs 1.1)
   d_tau_s: 0.05               # low-pass on the derivative
   min_speed_mps: 0.02         # below this no steering (and no integration)
+  # Above this speed kp and ki fall as 1/v and lookahead_m grows as v (services/planner/control.py), so the
+  # loop behaves as at this speed: with fixed gains it was unstable from about 0.22 m/s (approaching a line at
+  # 0.25, catching up at 0.45: robotarium2 seed 11 weaved from +19 to -41 to +52 deg on its approach).
+  schedule_mps: 0.20
 
 intersection:
   approach_m: 0.60            # stop line (axle to line) within this -> APPROACHING_INTERSECTION
@@ -175,6 +183,15 @@ trail:
   extend_after_s: 0.1         # leader unseen this long part-way round a bend: finish the bend for it
   bend_min_deg: 20.0          # heading change along the trail that means "in a bend"
   bend_run_out_m: 0.3         # straight after the completed bend
+  # The trail steers inside the lane; a good lane estimate keeps us in it. Where one (status ok, this
+  # confident) puts the look-ahead point (lane.lookahead_m ahead, as the lane PID steers it) this far off the
+  # lane centre, the lane PID steers instead, until it is back within lane_release_m. After a turn our
+  # odometry's heading has drifted and the trail ahead, measured during it, with it: following it at catch-up
+  # speed the follower drove straight on 14 deg off the lane, the estimate saying so, and over the lane's
+  # line (realistic suite, robotarium2 and regress_4way_adam seed 11).
+  lane_guard_m: 0.06
+  lane_release_m: 0.03
+  lane_guard_confidence: 0.6
 
 obstacles:
   # Stop for an object in our lane ahead (services/planner/obstacle_watch.py), from the detectors'

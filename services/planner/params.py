@@ -113,6 +113,7 @@ class Lane(_Group):
     i_limit: float
     d_tau_s: float
     min_speed_mps: float
+    schedule_mps: float
 
 
 class Intersection(_Group):
@@ -183,6 +184,9 @@ class Trail(_Group):
     extend_after_s: float
     bend_min_deg: float
     bend_run_out_m: float
+    lane_guard_m: float
+    lane_release_m: float
+    lane_guard_confidence: float
 
 
 class Obstacles(_Group):

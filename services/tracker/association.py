@@ -75,6 +75,9 @@ class AssociationParams:
     # off the track's last range by more than this, growing with the time unseen, is not it.
     range_gate_m: float = 0.08
     range_rate_mps: float = 0.35
+    # ... or by this when our own motion is compensated: the prediction then carries the robot on at its
+    # own speed, and only a change of that speed (braking, a stop) is unknown.
+    range_rate_ego_mps: float = 0.20
     strong_score: float = 0.65  # a lock, or a track found again after refind_after_s unseen, needs this score
     refind_after_s: float = 0.1  # about 3 frames at 30 Hz
     confirm_hits: int = 3  # strong detections of a new track, in a row (gaps up to refind_after_s), before its lock
@@ -281,7 +284,8 @@ class LeaderAssociation:
 
     def _range_ok(self, track: _Track, c: Candidate, stamp: float) -> bool:
         p = self.params
-        allowed = p.range_gate_m + p.range_rate_mps * max(0.0, stamp - track.seen_at)
+        rate = p.range_rate_ego_mps if track.compensated else p.range_rate_mps
+        allowed = p.range_gate_m + rate * max(0.0, stamp - track.seen_at)
         reference = track.reference(stamp, p.predict_max_s)
         return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(reference))) <= allowed
 

@@ -97,6 +97,10 @@ dolo:
                             # At 0.12 a leader cut by the image's side, placed 0.13 m farther each frame,
                             # walked the track out to a robot 1 m ahead: loop_dyn_duckiebots seed 0)
     range_rate_mps: 0.35    # ... growing by this per second unseen (bearing swings as we turn; range does not)
+    range_rate_ego_mps: 0.20  # ... or by this, our motion known: the prediction carries the robot on at its own
+                            # speed, only a change of it is unknown (a stop from 0.2 m/s). At 0.35 a parked robot
+                            # 0.4 m beyond the leader lost in an S bend, 0.9 s unseen, was taken for it; the
+                            # follower sped after it and ran into it (realistic, loop_dyn_duckiebots seed 11)
     strong_score: 0.65      # a lock, or a track found again after refind_after_s unseen, needs this score
                             # (the sign DOLO took for the leader: 0.43 median, 0.63 at most; a whole robot
                             # in tests/data scores 0.68, the leader 0.96 median, p10 0.75);
