@@ -184,6 +184,19 @@ def test_a_leader_cut_by_the_images_side_is_not_traded_for_a_robot_behind_it():
     _at_the_wide_gate_and_the_default("association_loop_dyn_s1_cut.json")
 
 
+def test_a_robot_on_the_left_is_not_taken_for_a_leader_lost_to_the_right_a_second_before():
+    # realistic, loop_obstacles seed 13, recorded: in an S bend the leader left the view to the right (-74 deg,
+    # 0.34 m); 1 s later a robot on the left (0.26 m, +52 deg), 0.45 m from the lost leader's prediction, was
+    # inside a gate grown at 0.3 m/s and became the leader; the follower steered after it, off the lane.
+    data = json.loads((DATA / "association_loop_obstacles_s13_left.json").read_text())
+    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
+    wide = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.3))
+    assert any(not is_leader for _, is_leader in wide), "at 0.3 m/s the robot on the left is taken (the case)"
+    chosen = _replayed(frames, forward, use_motion=True)
+    assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
+    assert sum(is_leader for _, is_leader in chosen) >= sum(is_leader for _, is_leader in wide)
+
+
 def _lost_leader_then(candidate_x: float, params: AssociationParams = AssociationParams()) -> bool:
     """A leader locked 0.45 m ahead, driving away at 0.2 m/s for a second, then unseen for 0.9 s (we stand,
     our motion known): is a robot straight ahead at ``candidate_x`` taken for it, in any of a lock's frames?"""
@@ -202,8 +215,10 @@ def test_a_robot_well_beyond_a_leader_lost_for_a_second_is_not_taken_for_it_with
     # realistic, loop_dyn_duckiebots seed 11: the leader lost in an S bend, 0.9 s later DOLO saw a parked robot
     # 0.4 m beyond where it was (0.79 m against 0.39 m true) and the range gate, grown at 0.35 m/s, took it; the
     # follower sped after it and ran into it. Here the leader was lost at 0.65 m and is predicted at 0.78 m (its
-    # speed carried on for predict_max_s); a robot 0.37 m beyond that is inside the position gate (0.47 m).
-    assert _lost_leader_then(1.15, AssociationParams(range_rate_ego_mps=0.35)), "at 0.35 m/s it is taken (the case)"
+    # speed carried on for predict_max_s); a robot 0.37 m beyond that is inside a position gate grown at 0.3 m/s.
+    case = AssociationParams(range_rate_ego_mps=0.35, gate_speed_ego_mps=0.3)
+    assert _lost_leader_then(1.15, case), "at 0.35 m/s it is taken (the case)"
+    assert not _lost_leader_then(1.15, AssociationParams(gate_speed_ego_mps=0.3))  # the range gate alone keeps it out
     assert not _lost_leader_then(1.15)
     assert _lost_leader_then(0.68)  # the leader, found again after braking to a stop out of view
 

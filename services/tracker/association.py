@@ -61,7 +61,7 @@ from shared.ego_motion import CameraMotion
 class AssociationParams:
     gate_m: float = 0.20  # a candidate this far from the prediction may still be the track ...
     gate_speed_mps: float = 0.8  # ... and the gate grows by this per second unseen
-    gate_speed_ego_mps: float = 0.3  # ... or by this, when our own motion is known (it is compensated)
+    gate_speed_ego_mps: float = 0.2  # ... or by this, when our own motion is known (it is compensated)
     lost_after_s: float = 0.7  # unseen this long (sim time): the track is dropped
     memory_s: float = 2.0  # this long after a track was dropped, only a robot at its range is taken
     expect_x_m: float = 0.45  # acquisition: where a leader is expected, ahead of the camera ...

@@ -80,10 +80,14 @@ dolo:
   association:
     gate_m: 0.20
     gate_speed_mps: 0.8       # the gate grows by this per second unseen ...
-    gate_speed_ego_mps: 0.3   # ... or by this when our own motion is known (planner.cmd, ego_motion.py): what
-                              # the leader's own speed (0.2-0.35 m/s) may add to its prediction's error. At 0.4 a
-                              # false "duckiebot" on the image's other side, 0.5 m from the prediction 1.0 s after
-                              # the leader left the view, became the leader (fused6 regress_4way_adam seed 1)
+    gate_speed_ego_mps: 0.2   # ... or by this when our own motion is known (planner.cmd, ego_motion.py): the
+                              # prediction carries the leader on at its speed, so what is unknown is a change of it
+                              # (a stop from 0.2 m/s) and its turning. At 0.4 a false "duckiebot" on the image's
+                              # other side, 0.5 m from the prediction 1.0 s after the leader left the view, became
+                              # the leader (fused6 regress_4way_adam seed 1); at 0.3 a robot on the left, 0.45 m from
+                              # the prediction of a leader lost to the right 1 s before, did, and the follower
+                              # steered off the lane after it (realistic, loop_obstacles seed 13: 80 % in band and
+                              # 14.5 s over a line; 0.2: 95 %, 1.0 s)
     lost_after_s: 0.7
     memory_s: 2.0           # after losing the leader, only a robot at its range is taken (the range gate below)
     expect_x_m: 0.45        # the follow gap: where the leader is when we first lock on
