@@ -96,9 +96,7 @@ def lagged_lane(ctl: LaneController, d0: float, phi0: float, v: float, kappa: fl
 
 def shipped_lane_ctl(**changes) -> LaneController:
     """The lane controller with the planner's defaults (``changes``: lane parameters replaced)."""
-    lp = planner_params.load(sets=[f"lane.{k}={v}" for k, v in changes.items()]).lane
-    return LaneController(lp.kp, lp.ki, lp.kd, lp.lookahead_m, lp.omega_max, lp.i_limit, lp.d_tau_s,
-                          lp.min_speed_mps, lp.schedule_mps)
+    return LaneController.from_params(planner_params.load(sets=[f"lane.{k}={v}" for k, v in changes.items()]).lane)
 
 
 @pytest.mark.parametrize("v", [0.2, 0.25, 0.45])

@@ -155,14 +155,14 @@ def test_a_leader_cut_by_the_images_side_and_placed_farther_each_frame_does_not_
     assert sum(is_leader for _, is_leader in chosen) >= 0.9 * sum(is_leader for _, is_leader in loose)
 
 
-def _at_the_wide_gate_and_the_default(fixture: str) -> tuple[list, list]:
-    """Replayed with our motion at the gate's old growth (0.4 m/s), where something other than the leader
-    is taken (the case), and at the default, where only the leader is; both choices returned."""
+def _at_the_wide_gate_and_the_default(fixture: str, wide_params: AssociationParams = AssociationParams(
+        gate_speed_ego_mps=0.4, range_rate_ego_mps=0.35)) -> tuple[list, list]:
+    """Replayed with our motion at a gate's old growth (``wide_params``: 0.4 m/s), where something other than
+    the leader is taken (the case), and at the default, where only the leader is; both choices returned."""
     data = json.loads((DATA / fixture).read_text())
     frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    wide = _replayed(frames, forward, use_motion=True,
-                     params=AssociationParams(gate_speed_ego_mps=0.4, range_rate_ego_mps=0.35))
-    assert any(not is_leader for _, is_leader in wide), "at 0.4 m/s another robot is taken (the case)"
+    wide = _replayed(frames, forward, use_motion=True, params=wide_params)
+    assert any(not is_leader for _, is_leader in wide), f"at {wide_params} another robot is taken (the case)"
     chosen = _replayed(frames, forward, use_motion=True)
     assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
     return wide, chosen
@@ -188,12 +188,8 @@ def test_a_robot_on_the_left_is_not_taken_for_a_leader_lost_to_the_right_a_secon
     # realistic, loop_obstacles seed 13, recorded: in an S bend the leader left the view to the right (-74 deg,
     # 0.34 m); 1 s later a robot on the left (0.26 m, +52 deg), 0.45 m from the lost leader's prediction, was
     # inside a gate grown at 0.3 m/s and became the leader; the follower steered after it, off the lane.
-    data = json.loads((DATA / "association_loop_obstacles_s13_left.json").read_text())
-    frames, forward = data["frames"], data["meta"]["camera_forward_m"]
-    wide = _replayed(frames, forward, use_motion=True, params=AssociationParams(gate_speed_ego_mps=0.3))
-    assert any(not is_leader for _, is_leader in wide), "at 0.3 m/s the robot on the left is taken (the case)"
-    chosen = _replayed(frames, forward, use_motion=True)
-    assert chosen and all(is_leader for _, is_leader in chosen), [seq for seq, is_leader in chosen if not is_leader]
+    wide, chosen = _at_the_wide_gate_and_the_default("association_loop_obstacles_s13_left.json",
+                                                     AssociationParams(gate_speed_ego_mps=0.3))
     assert sum(is_leader for _, is_leader in chosen) >= sum(is_leader for _, is_leader in wide)
 
 

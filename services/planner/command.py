@@ -31,9 +31,7 @@ HOLD_DECAY = 0.8  # per frame without a lane estimate, of the last yaw rate held
 class CommandLaw:
     def __init__(self, p: PlannerParams, odom: Odometry, lanes: LaneWatch, trail: LeaderTrail):
         self.p, self.odom, self.lanes, self.trail = p, odom, lanes, trail
-        lp = p.lane
-        self.lane_ctl = LaneController(lp.kp, lp.ki, lp.kd, lp.lookahead_m, lp.omega_max, lp.i_limit, lp.d_tau_s,
-                                       lp.min_speed_mps, lp.schedule_mps)
+        self.lane_ctl = LaneController.from_params(p.lane)
         self.gap_ctl = GapController(p.gap.target_m, p.gap.band_m, p.gap.kp, p.speed.max_mps, p.gap.rate_gain)
         self.speed = RateLimiter(p.speed.accel_mps2, p.speed.decel_mps2)
         self.lane_guarding = False  # the lane PID steers instead of the trail (_lane_guard)

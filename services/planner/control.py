@@ -79,6 +79,12 @@ class LaneController:
         self.kp, self.ki = kp, ki
         self.pid = PID(kp, ki, kd, out_limit=omega_max, i_limit=i_limit, d_tau_s=d_tau_s)
 
+    @classmethod
+    def from_params(cls, lane) -> "LaneController":
+        """From the planner's ``lane`` parameter group (services/planner/params.py Lane)."""
+        return cls(lane.kp, lane.ki, lane.kd, lane.lookahead_m, lane.omega_max, lane.i_limit, lane.d_tau_s,
+                   lane.min_speed_mps, lane.schedule_mps)
+
     def scale(self, speed_mps: float) -> float:
         """How much the look-ahead is stretched (and the gains divided) at this speed."""
         return max(1.0, speed_mps / self.schedule_mps) if self.schedule_mps > 0 else 1.0

@@ -184,8 +184,9 @@ trail:
   bend_min_deg: 20.0          # heading change along the trail that means "in a bend"
   bend_run_out_m: 0.3         # straight after the completed bend
   # The trail steers inside the lane; a good lane estimate keeps us in it. Where one (status ok, this
-  # confident) puts the look-ahead point (lane.lookahead_m ahead, as the lane PID steers it) this far off the
-  # lane centre, the lane PID steers instead, until it is back within lane_release_m. After a turn our
+  # confident) puts the look-ahead point (lane.lookahead_m ahead, as the lane PID steers it at or below
+  # lane.schedule_mps) this far off the lane centre, the lane PID steers instead, until it is back within
+  # lane_release_m. After a turn our
   # odometry's heading has drifted and the trail ahead, measured during it, with it: following it at catch-up
   # speed the follower drove straight on 14 deg off the lane, the estimate saying so, and over the lane's
   # line (realistic suite, robotarium2 and regress_4way_adam seed 11).

@@ -94,6 +94,12 @@ class AssociationParams:
         return float_group(cls, group, "association")
 
 
+def _grown(track: "_Track", stamp: float, base: float, rate: float, rate_ego: float) -> float:
+    """A gate of ``base`` grown by ``rate`` per second the track has been unseen, or by ``rate_ego`` when our own
+    motion is compensated (only the robot's own is then unknown)."""
+    return base + (rate_ego if track.compensated else rate) * max(0.0, stamp - track.seen_at)
+
+
 @dataclass
 class Candidate:
     """One duckiebot in this frame, as association sees it."""
@@ -279,13 +285,11 @@ class LeaderAssociation:
         """How far from its prediction a candidate may be and still be ``track``: growing while it is unseen,
         more slowly when our own motion is compensated (only the robot's own motion is then unknown)."""
         p = self.params
-        speed = p.gate_speed_ego_mps if track.compensated else p.gate_speed_mps
-        return p.gate_m + speed * max(0.0, stamp - track.seen_at)
+        return _grown(track, stamp, p.gate_m, p.gate_speed_mps, p.gate_speed_ego_mps)
 
     def _range_ok(self, track: _Track, c: Candidate, stamp: float) -> bool:
         p = self.params
-        rate = p.range_rate_ego_mps if track.compensated else p.range_rate_mps
-        allowed = p.range_gate_m + rate * max(0.0, stamp - track.seen_at)
+        allowed = _grown(track, stamp, p.range_gate_m, p.range_rate_mps, p.range_rate_ego_mps)
         reference = track.reference(stamp, p.predict_max_s)
         return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(reference))) <= allowed
 
