@@ -81,6 +81,17 @@ fit:
   # [2.34, 0], [0, -5.46], [0, 2.34], [-5.46, -5.46], [2.34, 2.34]: right r 0.183 m, left 0.428 m) was
   # 0.3 deg better on curves (median, recorded drives) and cost 40 ms a frame instead of 10 under load.
   bend_starts: [[0, 0]]
+  # With the memory, a frame whose fit explains no road (or under memory.min_yellow_explained of the dashes
+  # seen now) is fitted again from Duckietown's bends (arcs of known radius: lane.right_centre_radius_m,
+  # left_centre_radius_m), each beginning or ending ahead of or behind the robot at one of change_m; the
+  # curvatures stay, the pose and where the curvature changes are fitted. The single change above lies at
+  # the robot: entering a sharp right bend that begins 10 cm ahead it explained neither the straight behind
+  # nor the arc ahead, and the closed loop got no estimate ("wrong_way") on 18 % of curve frames.
+  retry_starts:
+    enabled: true
+    change_m: [0.05, 0.15, 0.3]
+    max_change_m: 0.5     # the camera sees half a metre ahead
+    refine: 2             # starts that go on to the fit, of the best-explaining (4: no better, slower)
   min_points: 3           # fewer inlier points than this: no estimate
   # A white edge may be the far side of the road (lane.far_white_shift_m left of our own edge): on a sharp
   # right bend our own white line is a triangle in the corner and the camera sees only the far one. Taken

@@ -146,20 +146,34 @@ class LaneDetector:
         follower round (ETH_small_intersect seed 2). Such a frame is fitted alone."""
         fp, mp = self.p["fit"], self.memory.params
 
-        def fit(m: Markings, weights=None) -> lane_pose.LanePose:
+        def fit(m: Markings, weights=None, retry: bool = False) -> lane_pose.LanePose:
             fitted = lane_pose.fit_lane(m.points, m.offsets, m.kinds, m.seg_a, m.seg_b, m.seg_off, road_fraction,
                                         fp, self.p["lane"], min_x=-mp.behind_m if len(m) > len(seen) else 0.0,
-                                        weights=weights)
+                                        weights=weights, retry=retry)
             fitted.inliers = fitted.inliers[:len(seen)]  # the overlay draws this frame's points
             fitted.remembered_points = len(m) - len(seen)
             return fitted
 
+        near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
+        yellow = near & (seen.kinds == lane_pose.YELLOW)
+
+        def explains_yellow(fitted: lane_pose.LanePose) -> bool:
+            return yellow.sum() < mp.min_yellow or fitted.inliers[yellow].mean() >= mp.min_yellow_explained
+
         if len(recalled):
-            fitted = fit(seen.joined(recalled), np.concatenate((np.ones(len(seen)), np.full(len(recalled), mp.weight))))
-            near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
-            yellow = near & (seen.kinds == lane_pose.YELLOW)
-            explained = fitted.inliers[yellow].mean() if yellow.sum() >= mp.min_yellow else 1.0
-            if not fitted.valid or explained >= mp.min_yellow_explained:
+            joined = seen.joined(recalled)
+            weights = np.concatenate((np.ones(len(seen)), np.full(len(recalled), mp.weight)))
+            fitted = fit(joined, weights)
+            if fitted.valid and explains_yellow(fitted):
+                return fitted
+            if fp["retry_starts"]["enabled"]:
+                # The straight starts found no road that explains the dashes seen now with the road behind
+                # us: in the closed loop, at the entry of a sharp bend (the bend begins ahead of the foot
+                # point, which the one change of curvature at the robot cannot say). From the map's bends:
+                retried = fit(joined, weights, retry=True)
+                if retried.valid and explains_yellow(retried):
+                    return retried
+            if not fitted.valid:
                 return fitted
             # Kept, not forgotten: cleared, it could not come back on the rest of a bend, where a frame
             # alone often gives no estimate to remember (closed loop: curve frames with one 83 -> 49 %).
