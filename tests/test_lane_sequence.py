@@ -65,7 +65,7 @@ def with_memory():
 
 def test_the_memory_gives_curves_an_estimate_and_the_right_heading(with_memory):
     share, errors = curve_errors(with_memory)
-    # Measured: 5.8 deg and 1.2 cm median (7.3 deg before fit.retry_starts; each frame alone: 17.0 deg, 3.7 cm).
+    # Measured: 7.3 deg and 1.3 cm median (fit.retry_starts on: 5.8 deg; each frame alone: 17.0 deg, 3.7 cm).
     # A few of the bend's first frames are fitted alone, where the memory left the arc ahead unexplained.
     assert share >= 0.85, f"estimates on {share:.0%} of the curve frames"
     assert np.median(errors[:, 1]) <= 9.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
@@ -88,12 +88,12 @@ def test_remembered_points_are_used_and_frames_without_motion_fit_alone(with_mem
 BEND_ENTRY = Path(__file__).parent / "data" / "lane_sequence_bend_entry"
 
 
-def test_a_sharp_bend_entered_in_the_closed_loop_keeps_an_estimate():
+def test_from_the_maps_bends_a_sharp_bend_entered_in_the_closed_loop_keeps_an_estimate():
     # The closed loop's worst case on curves: entering a sharp right bend, the bend begins ahead of the foot
     # point, and the fit with one change of curvature at the robot explained neither the straight behind nor
     # the arc ahead. Measured: 100 % of the curve frames with an estimate, 4.7 deg median heading error, 1.1 cm
-    # (fit.retry_starts off: 54 %, the rest "wrong_way").
-    share, errors = curve_errors(drive(memory=True, data=BEND_ENTRY))
+    # (fit.retry_starts off, the default for now: 54 %, the rest "wrong_way").
+    share, errors = curve_errors(drive(memory=True, data=BEND_ENTRY, sets=("fit.retry_starts.enabled=true",)))
     assert share >= 0.9, f"estimates on {share:.0%} of the curve frames"
     assert np.median(errors[:, 1]) <= 6.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
     assert np.median(errors[:, 0]) <= 0.02, f"median lateral error {100 * np.median(errors[:, 0]):.1f} cm"

@@ -224,3 +224,32 @@ def test_the_road_at_a_line_is_the_grid_direction_the_lane_estimate_points_to():
     on_lane = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, heading_rad=math.radians(54), confidence=0.8)
     assert p.lanes.grid_lane(pose, 0.0, on_lane)[0] == pytest.approx(0.0, abs=1e-6)
     assert p.lanes.grid_lane(pose, 0.0)[0] == pytest.approx(math.pi / 2, abs=1e-6)  # no estimate: our heading's
+
+
+def test_a_weak_lane_estimate_at_the_line_does_not_turn_the_road():
+    # ETH_large_intersect seed 11: at a 3-way's line the lane estimate read the cross street's lines, +74 to
+    # +80 deg at confidence 0.1-0.4; taken for the road it laid the RIGHT along the cross street and the
+    # follower spun round. Only a confident estimate picks the road; a weak one leaves it to our heading.
+    p = planner()
+    pose = Pose(0.0, 0.0, math.radians(-1))
+    weak = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, heading_rad=math.radians(80), confidence=0.08)
+    assert p.lanes.grid_lane(pose, 0.0, weak)[0] == pytest.approx(0.0, abs=1e-6)
+    one_line = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, status="one_line", heading_rad=math.radians(80),
+                                   confidence=0.9)
+    assert p.lanes.grid_lane(pose, 0.0, one_line)[0] == pytest.approx(0.0, abs=1e-6)
+    confident = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, heading_rad=math.radians(80), confidence=0.8)
+    assert p.lanes.grid_lane(pose, 0.0, confident)[0] == pytest.approx(-math.pi / 2, abs=1e-6)
+
+
+def test_the_lane_guard_takes_over_on_straight_road_only():
+    # ETH_small_intersect seed 12, with lane estimates on sharp bends: in a right bend, turning at 1.1 rad/s on
+    # the leader's trail, a confident estimate (2 cm right, turned 16 deg right of the lane's tangent) put the
+    # straight look-ahead 10 cm off, the guard took over, steered left and the follower left the road.
+    p = planner()
+    law = p.law
+    off_lane = schema.LaneEstimate(seq=0, stamp=0.0, valid=True, lateral_offset_m=-0.021,
+                                   heading_rad=math.radians(-16), confidence=0.8)
+    assert abs(law.lane_ctl.error(off_lane.lateral_offset_m, off_lane.heading_rad)) >= p.p.trail.lane_guard_m
+    assert not law._lane_guard(off_lane, turning_radps=-1.1)  # in the bend: the trail steers
+    assert law._lane_guard(off_lane, turning_radps=-0.1)  # on a straight: the lane PID
+    assert law._lane_guard(off_lane, turning_radps=0.9)  # ... and keeps steering while it corrects

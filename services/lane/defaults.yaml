@@ -82,13 +82,16 @@ fit:
   # 0.3 deg better on curves (median, recorded drives) and cost 40 ms a frame instead of 10 under load.
   bend_starts: [[0, 0]]
   # With the memory, a frame whose fit explains no road (or under memory.min_yellow_explained of the dashes
-  # seen now) is fitted again from Duckietown's bends (arcs of known radius: lane.right_centre_radius_m,
+  # seen now) may be fitted again from Duckietown's bends (arcs of known radius: lane.right_centre_radius_m,
   # left_centre_radius_m), each beginning or ending ahead of or behind the robot at one of change_m; the
   # curvatures stay, the pose and where the curvature changes are fitted. The single change above lies at
   # the robot: entering a sharp right bend that begins 10 cm ahead it explained neither the straight behind
-  # nor the arc ahead, and the closed loop got no estimate ("wrong_way") on 18 % of curve frames.
+  # nor the arc ahead, and the closed loop got no estimate ("wrong_way") on 18 % of curve frames. On six
+  # closed-loop episodes' paths rendered again (docs/lane.md) curves with an estimate 65 -> 95 %, 8.2 -> 5.1 deg.
+  # Off by default: in the closed loop the planner's lane laws are straight-road laws, and given estimates
+  # on sharp bends they steered out of them (ETH_small_intersect seeds 0 and 12; docs/lane.md).
   retry_starts:
-    enabled: true
+    enabled: false
     change_m: [0.05, 0.15, 0.3]
     max_change_m: 0.5     # the camera sees half a metre ahead
     refine: 2             # starts that go on to the fit, of the best-explaining (4: no better, slower)

@@ -61,7 +61,7 @@ class CommandLaw:
             omega_max = self.p.lane.omega_max
             return v, clamp(v * path.curvature(pose), -omega_max, omega_max)
         virtual = self._approach_lane(pose, lane) if state == sm.APPROACHING_INTERSECTION else None
-        guarded = self._lane_guard(lane)
+        guarded = self._lane_guard(lane, last_omega)
         kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None and not guarded else None
         if virtual is not None:
             # The last stretch to a stop line is straight road along the grid. The leader's trail turns
@@ -79,15 +79,18 @@ class CommandLaw:
             omega = last_omega * HOLD_DECAY
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
 
-    def _lane_guard(self, lane: schema.LaneEstimate) -> bool:
+    def _lane_guard(self, lane: schema.LaneEstimate, turning_radps: float) -> bool:
         """A good lane estimate says we are leaving the lane (``trail.lane_guard_m``): the lane PID steers, not
         the trail, until it is back within ``trail.lane_release_m``. No good estimate this frame: the trail (it
         finishes a bend the leader went round out of view; held on, the PID had nothing to steer by and the
-        follower drove straight on out of a bend: robotarium2 seed 11)."""
+        follower drove straight on out of a bend: robotarium2 seed 11). It takes over only while we turn no
+        faster than ``trail.lane_guard_max_turn_radps`` (``turning_radps``: our last yaw rate): in a bend the
+        trail steers; once guarding, its own correction may turn faster."""
         tp = self.p.trail
         if lane.valid and lane.status == "ok" and lane.confidence >= tp.lane_guard_confidence:
             off = abs(self.lane_ctl.error(lane.lateral_offset_m, lane.heading_rad))
-            self.lane_guarding = off >= tp.lane_guard_m or (self.lane_guarding and off > tp.lane_release_m)
+            engage = off >= tp.lane_guard_m and abs(turning_radps) <= tp.lane_guard_max_turn_radps
+            self.lane_guarding = engage or (self.lane_guarding and off > tp.lane_release_m)
         else:
             self.lane_guarding = False
         return self.lane_guarding

@@ -193,6 +193,10 @@ trail:
   lane_guard_m: 0.06
   lane_release_m: 0.03
   lane_guard_confidence: 0.6
+  # ... on straight road only: while we turn faster than this (a bend, the trail round it) the lane's
+  # direction turns under us and the straight look-ahead error misreads it. With estimates on sharp bends
+  # (lane fit.retry_starts) the guard steered left in a right bend and off the road (ETH_small_intersect s12).
+  lane_guard_max_turn_radps: 0.5
 
 obstacles:
   # Stop for an object in our lane ahead (services/planner/obstacle_watch.py), from the detectors'

@@ -60,10 +60,14 @@ class LaneWatch:
     def grid_lane(self, pose: Pose, distance: float,
                   lane: Optional[schema.LaneEstimate] = None) -> tuple[float, Optional[float]]:
         """The grid road we are on, and our offset from the remembered lane centre (None: too old). The road is
-        the grid direction nearest the one a valid ``lane`` estimate puts the road in, else nearest our
-        heading: a follower that reached its stop line 54 deg off the road (robotarium2 seed 11) had the cross
-        street nearer its heading, laid its STRAIGHT along it and left the road."""
-        hint = pose.theta - lane.heading_rad if lane is not None and lane.valid else pose.theta
+        the grid direction nearest the one a good ``lane`` estimate (status ok, ``road.min_confidence``) puts
+        the road in, else nearest our heading: a follower that reached its stop line 54 deg off the road
+        (robotarium2 seed 11) had the cross street nearer its heading, laid its STRAIGHT along it and left the
+        road. Not a weak one: at a 3-way's line an estimate 74-80 deg off at confidence 0.1-0.4 (the lines of
+        the cross street) laid a RIGHT along the cross street, and the follower spun round through the
+        intersection (ETH_large_intersect seed 11)."""
+        good = lane is not None and lane.valid and lane.status == "ok" and lane.confidence >= self.p.min_confidence
+        hint = pose.theta - lane.heading_rad if good else pose.theta
         road = self.grid.road(hint)
         return road, self.grid.offset_of(pose.x, pose.y, road, distance, self.p.memory_m)
 

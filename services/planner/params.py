@@ -187,6 +187,7 @@ class Trail(_Group):
     lane_guard_m: float
     lane_release_m: float
     lane_guard_confidence: float
+    lane_guard_max_turn_radps: float
 
 
 class Obstacles(_Group):
