@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 
 from tools.eval import suite as suite_mod
-from tools.eval.runner import lane_arguments, planner_arguments, sim_arguments
+from tools.eval.suite import lane_arguments, planner_arguments, sim_arguments
 
 
 def write(tmp_path: Path, text: str) -> str:

@@ -76,3 +76,25 @@ def test_a_missing_episode_or_one_without_a_camera_info_is_a_clear_error(tmp_pat
             writer.write(rec.key, rec.payload, t=rec.t)
     assert replan.main([str(path)]) == 2
     assert "CameraInfo" in capsys.readouterr().err
+
+
+def test_an_evaluation_episode_is_replanned_with_its_own_planner_options(tmp_path, capsys, monkeypatch):
+    # Replanned with the planner's defaults, an episode the suite ran with `--policy fuse` and its planner_set
+    # differed from its first frame (2021 of 2400 commands on loop_dyn_duckiebots seed 12): the options it ran
+    # with come from its episode.json, and what is given on the command line goes over them.
+    folder = tmp_path / "ep"
+    folder.mkdir()
+    with RecordingWriter(folder / episode_mod.RECORDING) as writer:
+        writer.write(keys.CAMERA_INFO.key(), schema.encode(camera_info()))
+        for name in ("planner_replay_inputs.msgpack", "planner_replay_expected.msgpack"):
+            for rec in read_recording(DATA / name):
+                writer.write(rec.key, rec.payload, t=rec.t)
+    (folder / episode_mod.SPEC).write_text('{"id": "ep", "policy": "%s", "planner_set": {"gap.target_m": 0.6}}'
+                                           % POLICY)
+    seen = []
+    monkeypatch.setattr(replan, "replan", lambda episode, params, drive, policy: seen.append((params, policy)) or [])
+    assert replan.main([str(folder)]) == 0
+    assert seen[-1][1] == POLICY and seen[-1][0].gap.target_m == pytest.approx(0.6)
+    assert f"--policy {POLICY} --set gap.target_m=0.6" in capsys.readouterr().err
+    assert replan.main([str(folder), "--policy", "prefer=dolo", "--set", "gap.target_m=0.5"]) == 0
+    assert seen[-1][1] == "prefer=dolo" and seen[-1][0].gap.target_m == pytest.approx(0.5)

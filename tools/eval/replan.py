@@ -6,7 +6,9 @@
 
 The planner core gets each recorded frame's inputs in the node's order (the frame's sightings and
 targets, then its lane estimate), with the camera's place from the recording's CameraInfo, and
-the parameters the service would load (``--set`` as the service takes it). ``--drive own`` (the
+the parameters the service would load with the options the episode ran with (an evaluation
+episode's episode.json: its policy and planner_set, printed to stderr), ``--policy`` and ``--set``
+(as the service takes it) over them. ``--drive own`` (the
 default) gives the odometry the planner's own commands: for a recording made by the same code and
 parameters, every command comes out as recorded, so any difference is a change of behaviour, and
 the first frame where it differs is where to look. ``--drive recorded`` gives the odometry the
@@ -31,6 +33,7 @@ from services.planner import params as planner_params
 from services.planner.core import Planner
 from shared import schema
 from tools.eval import episode as episode_mod
+from tools.eval.suite import planner_arguments
 
 SAME = 1e-6  # commands closer than this (m/s, rad/s) are the same
 
@@ -109,6 +112,15 @@ def row(frame: Frame, episode: episode_mod.Episode, truth: dict[int, schema.Grou
             f"truth {_truth(truth.get(frame.seq))} | {targets}{fired}")
 
 
+def episode_options(spec: dict) -> tuple[Optional[str], list[str]]:
+    """The planner's policy and --set items an evaluation episode ran with (its episode.json, as the runner
+    passes them to the planner): replanned without them, the commands differ from the first frame."""
+    args = planner_arguments({"planner_set": {}, **spec})
+    policy = args[args.index("--policy") + 1] if "--policy" in args else None
+    sets = [args[i + 1] for i, arg in enumerate(args) if arg == "--set"]
+    return policy, sets
+
+
 def main(argv: Optional[list[str]] = None) -> int:
     parser = argparse.ArgumentParser(prog="duckiefollow replan", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -118,9 +130,12 @@ def main(argv: Optional[list[str]] = None) -> int:
     parser.add_argument("--from", dest="first", type=int, default=None, help="first frame (seq) to print")
     parser.add_argument("--to", dest="last", type=int, default=None, help="last frame (seq) to print")
     parser.add_argument("--every", type=int, default=1, help="print every Nth frame of the range")
-    parser.add_argument("--policy", default=None, help="the planner's tracker policy (default: its own)")
+    parser.add_argument("--policy", default=None,
+                        help="the planner's tracker policy (default: the episode's, from its episode.json; else "
+                             "the planner's own)")
     parser.add_argument("--set", dest="sets", action="append", default=[], metavar="GROUP.KEY=VALUE",
-                        help="override a planner parameter, as the service's --set does (repeatable)")
+                        help="override a planner parameter, as the service's --set does (repeatable), over the "
+                             "episode's own (its episode.json's planner_set)")
     args = parser.parse_args(argv)
     if args.every < 1:
         parser.error("--every must be 1 or more")
@@ -129,7 +144,13 @@ def main(argv: Optional[list[str]] = None) -> int:
         return 2
     try:
         episode = episode_mod.load(args.episode)
-        params = planner_params.load(sets=args.sets)
+        policy, sets = episode_options(episode.spec or {})
+        if sets or (policy and args.policy is None):
+            shown = " ".join(([f"--policy {policy}"] if policy and args.policy is None else [])
+                             + [f"--set {item}" for item in sets])
+            print(f"the episode's planner options (episode.json): {shown}", file=sys.stderr)
+        policy = args.policy if args.policy is not None else policy
+        params = planner_params.load(sets=[*sets, *args.sets])
     except (OSError, ValueError) as exc:
         print(f"duckiefollow replan: {args.episode}: {exc}", file=sys.stderr)
         return 2
@@ -143,7 +164,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     frames = differing = 0
     first_difference = None
     try:
-        for frame in replan(episode, params, args.drive, args.policy):
+        for frame in replan(episode, params, args.drive, policy):
             frames += 1
             if frame.differs:
                 differing += 1

@@ -28,6 +28,7 @@ from shared import bus, keys, schema
 from shared.images import FrameError, to_bgr
 from shared.recording import McapRecordingWriter
 from tools.eval import episode as episode_files
+from tools.eval.suite import lane_arguments, planner_arguments, sim_arguments
 from tools.pipeline import Pipeline, PipelineError
 
 RUN_INFO = "run.json"
@@ -120,29 +121,6 @@ class BusRecorder:
             self._closed = True
         self.node.close()
         self.writer.close()
-
-
-def sim_arguments(spec: dict, summary: Path, route: str, max_frames: int) -> list[str]:
-    """The sim's command line for an episode spec."""
-    args = ["--map", str(spec["map"]), "--seed", str(spec["seed"]), "--route", route, "--max-frames", str(max_frames),
-            "--clock", spec["clock"], "--rate", str(spec["rate"]), "--exit-on-done", "--summary", str(summary)]
-    if spec.get("gap_m") is not None:
-        args += ["--gap", str(spec["gap_m"])]
-    return args + _sets({f"leader.{key}": value for key, value in spec["leader"].items()}) + _sets(spec["sim_set"])
-
-
-def planner_arguments(spec: dict) -> list[str]:
-    args = ["--policy", spec["policy"]] if spec.get("policy") else []
-    return args + _sets(spec["planner_set"])
-
-
-def lane_arguments(spec: dict) -> list[str]:
-    return _sets(spec["lane_set"])
-
-
-def _sets(values: dict) -> list[str]:
-    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (each service reads VALUE as YAML)."""
-    return [arg for key, value in values.items() for arg in ("--set", f"{key}={value}")]
 
 
 def _no_intersections(folder: Path) -> bool:

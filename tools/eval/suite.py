@@ -176,3 +176,29 @@ def _check(spec: dict, path: Path) -> None:
             raise SuiteError(f"{where}: {key} must be a whole number >= 0, got {spec[key]!r}")
     spec["route"] = "" if spec["route"] is None else str(spec["route"])
     spec["id"] = str(spec["id"] or f"{Path(str(spec['map'])).stem}_s{spec['seed']}")
+
+
+# --- an episode spec as the services' command lines (the runner starts them so; replan reads them back) ---
+
+
+def sim_arguments(spec: dict, summary: Path, route: str, max_frames: int) -> list[str]:
+    """The sim's command line for an episode spec."""
+    args = ["--map", str(spec["map"]), "--seed", str(spec["seed"]), "--route", route, "--max-frames", str(max_frames),
+            "--clock", spec["clock"], "--rate", str(spec["rate"]), "--exit-on-done", "--summary", str(summary)]
+    if spec.get("gap_m") is not None:
+        args += ["--gap", str(spec["gap_m"])]
+    return args + _sets({f"leader.{key}": value for key, value in spec["leader"].items()}) + _sets(spec["sim_set"])
+
+
+def planner_arguments(spec: dict) -> list[str]:
+    args = ["--policy", spec["policy"]] if spec.get("policy") else []
+    return args + _sets(spec["planner_set"])
+
+
+def lane_arguments(spec: dict) -> list[str]:
+    return _sets(spec["lane_set"])
+
+
+def _sets(values: dict) -> list[str]:
+    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (each service reads VALUE as YAML)."""
+    return [arg for key, value in values.items() for arg in ("--set", f"{key}={value}")]
