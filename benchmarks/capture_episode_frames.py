@@ -46,7 +46,6 @@ def capture(episode_dir: Path, out: Path, first: int, last: int, quality: int) -
     camera = dict(width=info.width, height=info.height, K=info.K, D=info.D, camera_height_m=info.camera_height_m,
                   camera_pitch_rad=info.camera_pitch_rad, camera_forward_m=info.camera_forward_m)
     truths = [t for t in recorded.truths if first <= t.seq <= last]
-    written = 0
     with open(folder / "frames.jsonl", "w") as rows:
         for k, truth in enumerate(truths):
             if k % 300 == 0:
@@ -65,8 +64,7 @@ def capture(episode_dir: Path, out: Path, first: int, last: int, quality: int) -
                 linear_mps=command.linear_mps if command else 0.0,
                 angular_radps=command.angular_radps if command else 0.0,
                 dt=following, off_road=truth.off_road, leader_visible=truth.leader_visible, camera=camera)) + "\n")
-            written += 1
-    return written
+    return len(truths)
 
 
 def main(argv=None) -> int:

@@ -154,13 +154,13 @@ class LaneDetector:
             fitted.remembered_points = len(m) - len(seen)
             return fitted
 
-        near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
-        yellow = near & (seen.kinds == lane_pose.YELLOW)
-
-        def explains_yellow(fitted: lane_pose.LanePose) -> bool:
-            return yellow.sum() < mp.min_yellow or fitted.inliers[yellow].mean() >= mp.min_yellow_explained
-
         if len(recalled):
+            near = (seen.points[:, 0] > 0) & (seen.points[:, 0] <= fp["max_point_distance_m"])
+            yellow = near & (seen.kinds == lane_pose.YELLOW)
+
+            def explains_yellow(fitted: lane_pose.LanePose) -> bool:
+                return yellow.sum() < mp.min_yellow or fitted.inliers[yellow].mean() >= mp.min_yellow_explained
+
             joined = seen.joined(recalled)
             weights = np.concatenate((np.ones(len(seen)), np.full(len(recalled), mp.weight)))
             fitted = fit(joined, weights)

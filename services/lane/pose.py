@@ -234,6 +234,10 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     best = None
     o_far = np.where(kind == WHITE, o + lane["far_white_shift_m"], o) if far else None
 
+    def far_readable(e, phi):
+        """Whether a white point may be the far edge under pose (e, phi) (arrays too): see ``nearer``."""
+        return (e <= lane["yellow_m"] - FAR_WHITE_MARGIN_M) & (np.abs(phi) <= FAR_WHITE_MAX_HEADING)
+
     def nearer(xk):
         """(Each white point's offset, the residuals with it): our edge's, or the far edge's where the pose
         puts it nearer that. Not for a pose near or past the yellow line: facing against the lane, the white
@@ -242,7 +246,7 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
         (closed loop, robotarium2 and loop_dyn_duckiebots seed 11: confident estimates that steered it over
         the lines)."""
         r_own = _residuals(q, o, xk)
-        if o_far is None or xk[0] > lane["yellow_m"] - FAR_WHITE_MARGIN_M or abs(xk[1]) > FAR_WHITE_MAX_HEADING:
+        if o_far is None or not far_readable(xk[0], xk[1]):
             return o, r_own
         r_far = _residuals(q, o_far, xk)
         far_nearer = np.abs(r_far) < np.abs(r_own)
@@ -254,7 +258,7 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
         if o_far is None:
             return r_own
         r_far = _two_piece_residuals(q, o_far, xs)
-        readable = (xs[:, 0] <= lane["yellow_m"] - FAR_WHITE_MARGIN_M) & (np.abs(xs[:, 1]) <= FAR_WHITE_MAX_HEADING)
+        readable = far_readable(xs[:, 0], xs[:, 1])
         return np.where(readable[:, None] & (np.abs(r_far) < np.abs(r_own)), r_far, r_own)
 
     if retry:

@@ -45,8 +45,8 @@ class LaneWatch:
             self.grid.predict(turned, distance - self._last_motion[1], p.drift_per_rad,
                               math.radians(p.drift_deg_per_sqrt_m) ** 2)
         self._last_motion = (pose.theta, distance)
-        good = (lane.valid and lane.status == "ok" and lane.confidence >= p.min_confidence
-                and abs(lane.heading_rad) < p.max_heading_rad and abs(turning_radps) < p.max_turn_radps
+        good = (self.confident(lane) and abs(lane.heading_rad) < p.max_heading_rad
+                and abs(turning_radps) < p.max_turn_radps
                 and (lane.stop_line_distance_m is None or lane.stop_line_distance_m > p.min_stop_line_m))
         if not good or not along_grid:
             return
@@ -57,6 +57,10 @@ class LaneWatch:
         d = lane.lateral_offset_m  # the lane centre is d to our right
         self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance, road)
 
+    def confident(self, lane: schema.LaneEstimate) -> bool:
+        """Status ok and at least ``road.min_confidence``: an estimate the road may be taken from."""
+        return lane.valid and lane.status == "ok" and lane.confidence >= self.p.min_confidence
+
     def grid_lane(self, pose: Pose, distance: float,
                   lane: Optional[schema.LaneEstimate] = None) -> tuple[float, Optional[float]]:
         """The grid road we are on, and our offset from the remembered lane centre (None: too old). The road is
@@ -66,8 +70,7 @@ class LaneWatch:
         road. Not a weak one: at a 3-way's line an estimate 74-80 deg off at confidence 0.1-0.4 (the lines of
         the cross street) laid a RIGHT along the cross street, and the follower spun round through the
         intersection (ETH_large_intersect seed 11)."""
-        good = lane is not None and lane.valid and lane.status == "ok" and lane.confidence >= self.p.min_confidence
-        hint = pose.theta - lane.heading_rad if good else pose.theta
+        hint = pose.theta - lane.heading_rad if lane is not None and self.confident(lane) else pose.theta
         road = self.grid.road(hint)
         return road, self.grid.offset_of(pose.x, pose.y, road, distance, self.p.memory_m)
 

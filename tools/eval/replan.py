@@ -33,7 +33,7 @@ from services.planner import params as planner_params
 from services.planner.core import Planner
 from shared import schema
 from tools.eval import episode as episode_mod
-from tools.eval.suite import planner_arguments
+from tools.eval.suite import set_items
 
 SAME = 1e-6  # commands closer than this (m/s, rad/s) are the same
 
@@ -115,10 +115,7 @@ def row(frame: Frame, episode: episode_mod.Episode, truth: dict[int, schema.Grou
 def episode_options(spec: dict) -> tuple[Optional[str], list[str]]:
     """The planner's policy and --set items an evaluation episode ran with (its episode.json, as the runner
     passes them to the planner): replanned without them, the commands differ from the first frame."""
-    args = planner_arguments({"planner_set": {}, **spec})
-    policy = args[args.index("--policy") + 1] if "--policy" in args else None
-    sets = [args[i + 1] for i, arg in enumerate(args) if arg == "--set"]
-    return policy, sets
+    return spec.get("policy") or None, set_items(spec.get("planner_set", {}))
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -145,11 +142,11 @@ def main(argv: Optional[list[str]] = None) -> int:
     try:
         episode = episode_mod.load(args.episode)
         policy, sets = episode_options(episode.spec or {})
-        if sets or (policy and args.policy is None):
-            shown = " ".join(([f"--policy {policy}"] if policy and args.policy is None else [])
-                             + [f"--set {item}" for item in sets])
-            print(f"the episode's planner options (episode.json): {shown}", file=sys.stderr)
-        policy = args.policy if args.policy is not None else policy
+        if args.policy is not None:
+            policy = args.policy
+        taken = ([f"--policy {policy}"] if policy and args.policy is None else []) + [f"--set {s}" for s in sets]
+        if taken:
+            print(f"the episode's planner options (episode.json): {' '.join(taken)}", file=sys.stderr)
         params = planner_params.load(sets=[*sets, *args.sets])
     except (OSError, ValueError) as exc:
         print(f"duckiefollow replan: {args.episode}: {exc}", file=sys.stderr)

@@ -199,6 +199,11 @@ def lane_arguments(spec: dict) -> list[str]:
     return _sets(spec["lane_set"])
 
 
+def set_items(values: dict) -> list[str]:
+    """A suite's parameter mapping as a service's --set items, KEY=VALUE (each service reads VALUE as YAML)."""
+    return [f"{key}={value}" for key, value in values.items()]
+
+
 def _sets(values: dict) -> list[str]:
-    """A suite's parameter mapping as a service's --set KEY=VALUE arguments (each service reads VALUE as YAML)."""
-    return [arg for key, value in values.items() for arg in ("--set", f"{key}={value}")]
+    """The same as --set arguments."""
+    return [arg for item in set_items(values) for arg in ("--set", item)]
