@@ -260,6 +260,13 @@ class LaneEstimate(Stamped, kw_only=True):
     lateral_offset_m: float = 0.0
     heading_rad: float = 0.0
     confidence: Unit = 0.0
+    # The lane centre's curvature (1/m, + bends left) at the foot point, and past curvature_change_m
+    # ahead along it: a bend that begins or ends ahead (both the same, and 0 m, when the fit has one piece).
+    # The default fit pulls its curvature towards a straight road; the map's bends (lane fit.retry_starts)
+    # give a bend's own.
+    curvature_per_m: float = 0.0
+    curvature_ahead_per_m: float = 0.0
+    curvature_change_m: NonNeg = 0.0
     stop_line_distance_m: Optional[NonNeg] = None  # None: no stop line seen
     stop_line_length_px: NonNeg = 0.0  # the paper's cue: pixel length of the red line
     yellow_segments: NonNegInt = 0

@@ -114,7 +114,9 @@ def test_a_bend_beginning_ahead_is_fitted_from_the_maps_bends(e, heading_deg, ch
     assert retried.valid
     assert retried.lateral_m == pytest.approx(e, abs=0.01)
     assert np.degrees(retried.heading_rad) == pytest.approx(heading_deg, abs=2.0)
-    assert retried.curvature == 0.0  # straight at the robot: the bend is still ahead
+    assert retried.curvature == 0.0  # straight at the robot: the bend is still ahead ...
+    assert retried.curvature_ahead == pytest.approx(-1.0 / LANE["right_centre_radius_m"])  # ... the map's right
+    assert retried.change_ahead_m == pytest.approx(change_m, abs=0.03)  # bend, where it begins
 
 
 def test_the_straight_starts_cannot_place_a_bend_beginning_ahead():

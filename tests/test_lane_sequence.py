@@ -26,6 +26,7 @@ from shared.odometry import Actuator, Odometry, Pose
 from shared.params import load_params
 
 DATA = Path(__file__).parent / "data" / "lane_sequence"
+DEFAULTS_LANE = load_params(DEFAULTS)["lane"]
 
 
 def drive(memory: bool, data: Path = DATA, sets: tuple[str, ...] = ()) -> list[tuple[dict, object]]:
@@ -92,10 +93,19 @@ def test_from_the_maps_bends_a_sharp_bend_entered_in_the_closed_loop_keeps_an_es
     # The closed loop's worst case on curves: entering a sharp right bend, the bend begins ahead of the foot
     # point, and the fit with one change of curvature at the robot explained neither the straight behind nor
     # the arc ahead. Measured: 100 % of the curve frames with an estimate, 4.7 deg median heading error, 1.1 cm
-    # (fit.retry_starts off, the default for now: 54 %, the rest "wrong_way").
-    share, errors = curve_errors(drive(memory=True, data=BEND_ENTRY, sets=("fit.retry_starts.enabled=true",)))
+    # (fit.retry_starts off: 54 %, the rest "wrong_way").
+    retried = drive(memory=True, data=BEND_ENTRY, sets=("fit.retry_starts.enabled=true",))
+    share, errors = curve_errors(retried)
     assert share >= 0.9, f"estimates on {share:.0%} of the curve frames"
     assert np.median(errors[:, 1]) <= 6.0, f"median heading error {np.median(errors[:, 1]):.1f} deg on curves"
     assert np.median(errors[:, 0]) <= 0.02, f"median lateral error {100 * np.median(errors[:, 0]):.1f} cm"
     plain, _ = curve_errors(drive(memory=True, data=BEND_ENTRY, sets=("fit.retry_starts.enabled=false",)))
     assert plain <= 0.7, f"without the bends' starts {plain:.0%} of the curve frames had an estimate"
+    # The estimates carry the bend for the planner's feed-forward: the map's right bend at the foot point or
+    # past a change ahead on half the curve frames (measured 14 of 28; the bend's last part is fitted by the
+    # default fit, nearly straight), and never a left one.
+    right = -1.0 / DEFAULTS_LANE["right_centre_radius_m"]
+    curve = [p for row, p in retried if row["tile_kind"].startswith("curve") and p.valid]
+    told = [p for p in curve if min(abs(p.curvature - right), abs(p.curvature_ahead - right)) < 0.01]
+    assert len(told) >= 0.4 * len(curve), f"the bend's curvature in {len(told)} of {len(curve)} curve estimates"
+    assert max(max(p.curvature, p.curvature_ahead) for _, p in retried if p.valid) < 0.5, "a left bend read"

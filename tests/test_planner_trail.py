@@ -68,6 +68,31 @@ def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter
     assert not any(p.synthetic for p in trail.points)
 
 
+def test_a_trail_begun_inside_a_bend_is_completed_from_our_own_heading():
+    # ETH_small_intersect seed 12's start: the leader first seen 70 deg into a sharp right bend, its trail
+    # turning 18 deg more before it left the view; from the trail alone that is no bend.
+    r = 0.175
+    me = Pose(0.0, 0.0, 0.0)
+    trail = LeaderTrail(camera_forward_m=0.0)
+    for i in range(11):
+        a = math.radians(70 + 18 * i / 10)
+        x, y = 0.2 + r * math.sin(a), -(r - r * math.cos(a))
+        trail.add(float(i), me, math.hypot(x, y), math.atan2(y, x), -a)
+    blind = LeaderTrail(camera_forward_m=0.0)
+    blind.points = list(trail.points)
+    assert not blind.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
+    assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3, own_heading=0.0)
+    end = trail.points[-1]
+    assert end.heading == pytest.approx(-math.pi / 2, abs=0.02)
+    assert end.y == pytest.approx(-r - 0.3, abs=0.01)  # the exit road, 0.3 m of it
+    # Not from a heading that turned less than twice the bend's threshold: a follower 25 deg off its lane
+    # behind a leader on a straight is no bend.
+    straight = LeaderTrail(camera_forward_m=0.0)
+    for i in range(11):
+        straight.add(float(i), me, 0.3 + 0.01 * i, 0.0, math.radians(-25))
+    assert not straight.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3, own_heading=0.0)
+
+
 def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_bend_to_steer_round():
     r = 0.175
     trail = half_bend_trail(r, Pose(0.0, 0.0, 0.0))

@@ -79,15 +79,18 @@ def test_lane_pid_does_not_steer_or_integrate_standing_still():
     assert ctl.pid.integral == 0.0
 
 
-def lagged_lane(ctl: LaneController, d0: float, phi0: float, v: float, kappa: float, seconds: float) -> list[float]:
+def lagged_lane(ctl: LaneController, d0: float, phi0: float, v: float, kappa: float, seconds: float,
+                known_curvature: bool = False) -> list[float]:
     """As unicycle_lane, with the robot's response to the commands in the loop (dead time, then lags), as the
-    sim's DB18 model and the real robot have it: the offsets, frame by frame."""
+    sim's DB18 model and the real robot have it: the offsets, frame by frame. ``known_curvature``: the lane
+    estimate gives the controller the bend's curvature (else 0, as the default lane fit nearly does)."""
     robot = Actuator(FOLLOWER_RESPONSE.delay_s, FOLLOWER_RESPONSE.tau_v_s, FOLLOWER_RESPONSE.tau_w_s)
     for _ in range(30):
         robot.step(v, 0.0, DT)  # already rolling at v
     d, phi, trace = d0, phi0, []
     for _ in range(int(seconds / DT)):
-        v_now, omega_now = robot.step(v, ctl.update(d, phi, v, DT), DT)
+        omega = ctl.update(d, phi, v, DT, kappa if known_curvature else 0.0)
+        v_now, omega_now = robot.step(v, omega, DT)
         d += v_now * math.sin(phi) * DT
         phi += (omega_now - v_now * kappa) * DT
         trace.append(d)
@@ -115,6 +118,25 @@ def test_with_the_robots_lag_the_lane_loop_settles_at_any_speed(v):
 def test_with_the_robots_lag_a_curve_at_cruise_is_held(kappa):
     trace = lagged_lane(shipped_lane_ctl(), 0.0, 0.0, 0.2, kappa, 6.0)
     assert max(abs(d) for d in trace) < 0.08 and abs(trace[-1]) < 0.03
+
+
+@pytest.mark.parametrize("kappa", [1 / 0.428, -1 / 0.183])
+def test_a_bends_curvature_from_the_lane_estimate_keeps_the_robot_on_the_bend(kappa):
+    # Without it the integral builds the bend's yaw rate only from the offset it causes: entering the right
+    # bend at cruise the robot swings 7 cm wide of the lane centre (3 cm in the left one) with the robot's lag;
+    # told, 3 cm (1.3 cm).
+    blind = lagged_lane(shipped_lane_ctl(), 0.0, 0.0, 0.2, kappa, 4.0)
+    told = lagged_lane(shipped_lane_ctl(), 0.0, 0.0, 0.2, kappa, 4.0, known_curvature=True)
+    assert max(abs(d) for d in told) < 0.5 * max(abs(d) for d in blind)
+    off = lagged_lane(shipped_lane_ctl(curvature_feedforward=0.0), 0.0, 0.0, 0.2, kappa, 4.0, known_curvature=True)
+    assert off == blind  # 0 turns the feed-forward off
+
+
+def test_the_feed_forward_takes_the_curvature_past_a_change_once_it_is_near():
+    ctl = shipped_lane_ctl(curvature_lead_s=0.4)
+    assert ctl.curvature_for(0.0, -5.46, 0.30, 0.2) == 0.0  # the bend begins 0.3 m ahead: 1.5 s away
+    assert ctl.curvature_for(0.0, -5.46, 0.05, 0.2) == -5.46  # 0.25 s away: turn in now
+    assert ctl.curvature_for(2.34, 2.34, 0.0, 0.2) == 2.34  # one piece
 
 
 def test_the_lane_gains_fall_and_the_look_ahead_grows_above_the_schedule_speed():

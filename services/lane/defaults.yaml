@@ -88,10 +88,11 @@ fit:
   # the robot: entering a sharp right bend that begins 10 cm ahead it explained neither the straight behind
   # nor the arc ahead, and the closed loop got no estimate ("wrong_way") on 18 % of curve frames. On six
   # closed-loop episodes' paths rendered again (docs/lane.md) curves with an estimate 65 -> 95 %, 8.2 -> 5.1 deg.
-  # Off by default: in the closed loop the planner's lane laws are straight-road laws, and given estimates
-  # on sharp bends they steered out of them (ETH_small_intersect seeds 0 and 12; docs/lane.md).
+  # Off at first (ce752a8): given estimates on sharp bends, the planner's straight-road lane laws steered out
+  # of them (ETH_small_intersect seeds 0 and 12). On since the planner takes the bend's curvature (its lane PID's
+  # feed-forward) and completes a bend its trail began inside of (docs/lane.md).
   retry_starts:
-    enabled: false
+    enabled: true
     change_m: [0.05, 0.15, 0.3]
     max_change_m: 0.5     # the camera sees half a metre ahead
     refine: 2             # starts that go on to the fit, of the best-explaining (4: no better, slower)

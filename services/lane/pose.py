@@ -34,7 +34,9 @@ class LanePose:
     status: str  # ok | one_line | no_lines | off_road | wrong_way
     lateral_m: float = 0.0  # + left of the right-lane centre
     heading_rad: float = 0.0  # + turned left of the lane direction
-    curvature: float = 0.0  # 1/m, + bends left
+    curvature: float = 0.0  # 1/m, + bends left: the lane centre's at the foot point ...
+    curvature_ahead: float = 0.0  # ... and past change_ahead_m along it (the fit from the map's bends)
+    change_ahead_m: float = 0.0  # 0: one curvature from the foot point on
     confidence: float = 0.0
     rms_m: float = 0.0
     inliers: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
@@ -289,5 +291,9 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
         none.status = "off_road"
         return none
     confidence = (1.0 - math.exp(-keep.sum() / 12.0)) * math.exp(-(rms / 0.02) ** 2) * (1.0 if both else 0.6)
-    return LanePose(True, "ok" if both else "one_line", e, phi, float(x[2]), float(confidence), rms, keep,
+    # Ahead of the foot point the curvature is x[2] unless a two-piece fit changes it there (x[4] > 0);
+    # a four-parameter fit's x[3] is the road behind us.
+    changes_ahead = len(x) == 5 and x[4] > 0.0
+    return LanePose(True, "ok" if both else "one_line", e, phi, float(x[2]), float(x[3] if changes_ahead else x[2]),
+                    float(x[4]) if changes_ahead else 0.0, float(confidence), rms, keep,
                     none.yellow_points, none.white_points)

@@ -73,7 +73,9 @@ class CommandLaw:
             omega = v * kappa
             self.lane_ctl.reset()
         elif lane.valid:
-            omega = self.lane_ctl.update(lane.lateral_offset_m, lane.heading_rad, v, dt)
+            kappa_lane = self.lane_ctl.curvature_for(lane.curvature_per_m, lane.curvature_ahead_per_m,
+                                                     lane.curvature_change_m, v)
+            omega = self.lane_ctl.update(lane.lateral_offset_m, lane.heading_rad, v, dt, kappa_lane)
         else:
             # No estimate this frame: hold the last yaw rate briefly (a dashed line's gap), decaying.
             omega = last_omega * HOLD_DECAY

@@ -5,7 +5,12 @@ robot, y = d + L*sin(phi) (d lateral offset, phi heading, both + to the left of
 the right-lane centre). Steering on that point instead of on d and phi
 separately keeps the loop stable at any forward speed, even when stopped: with
 omega = -k*y the look-ahead point converges in time 1/(k*L) and d follows it.
-The integral term supplies the steady yaw rate a curve needs.
+The integral term supplies the steady yaw rate a curve needs; where the lane
+estimate knows the bend's curvature k (the lane fit from the map's bends), a
+feed-forward v*k supplies it at once, and the PID only corrects: the straight
+look-ahead error is measured from the lane's tangent at the foot point, so on
+the bend's centre line it is zero, and with the feed-forward so is the
+command's error.
 
 With the robot's response in the loop (0.15 s dead time, then a 0.25 s lag on
 the yaw rate) the loop's damping falls as speed rises: with d' = v*phi the
@@ -72,10 +77,13 @@ class LaneController:
     ``schedule_mps`` (the module docstring; 0: the gains and look-ahead at every speed as given)."""
 
     def __init__(self, kp: float, ki: float, kd: float, lookahead_m: float, omega_max: float,
-                 i_limit: float, d_tau_s: float, min_speed_mps: float, schedule_mps: float = 0.0):
+                 i_limit: float, d_tau_s: float, min_speed_mps: float, schedule_mps: float = 0.0,
+                 curvature_feedforward: float = 0.0, curvature_lead_s: float = 0.0):
         self.lookahead_m = lookahead_m
         self.min_speed_mps = min_speed_mps
         self.schedule_mps = schedule_mps
+        self.curvature_feedforward, self.curvature_lead_s = curvature_feedforward, curvature_lead_s
+        self.omega_max = omega_max
         self.kp, self.ki = kp, ki
         self.pid = PID(kp, ki, kd, out_limit=omega_max, i_limit=i_limit, d_tau_s=d_tau_s)
 
@@ -83,7 +91,13 @@ class LaneController:
     def from_params(cls, lane) -> "LaneController":
         """From the planner's ``lane`` parameter group (services/planner/params.py Lane)."""
         return cls(lane.kp, lane.ki, lane.kd, lane.lookahead_m, lane.omega_max, lane.i_limit, lane.d_tau_s,
-                   lane.min_speed_mps, lane.schedule_mps)
+                   lane.min_speed_mps, lane.schedule_mps, lane.curvature_feedforward, lane.curvature_lead_s)
+
+    def curvature_for(self, here_per_m: float, ahead_per_m: float, change_m: float, speed_mps: float) -> float:
+        """The lane's curvature the feed-forward turns by: the one past a change ``change_m`` ahead once we
+        are within ``curvature_lead_s`` of it (the robot's dead time and lag: turning in as the bend begins,
+        not after), else the one at the foot point. ``change_m`` 0: one curvature."""
+        return ahead_per_m if 0.0 < change_m <= speed_mps * self.curvature_lead_s else here_per_m
 
     def scale(self, speed_mps: float) -> float:
         """How much the look-ahead is stretched (and the gains divided) at this speed."""
@@ -92,13 +106,17 @@ class LaneController:
     def error(self, lateral_offset_m: float, heading_rad: float, speed_mps: float = 0.0) -> float:
         return lateral_offset_m + self.lookahead_m * self.scale(speed_mps) * math.sin(heading_rad)
 
-    def update(self, lateral_offset_m: float, heading_rad: float, speed_mps: float, dt: float) -> float:
+    def update(self, lateral_offset_m: float, heading_rad: float, speed_mps: float, dt: float,
+               curvature_per_m: float = 0.0) -> float:
+        """``curvature_per_m``: the lane's, for the feed-forward (``curvature_for``; 0: a straight road)."""
         s = self.scale(speed_mps)
         self.pid.kp, self.pid.ki = self.kp / s, self.ki / s
         y = self.error(lateral_offset_m, heading_rad, speed_mps)
         # Standing still, there is no curve to integrate against: hold the integral.
         omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps)
-        return omega if speed_mps >= self.min_speed_mps else 0.0
+        if speed_mps < self.min_speed_mps:
+            return 0.0
+        return clamp(omega + self.curvature_feedforward * speed_mps * curvature_per_m, -self.omega_max, self.omega_max)
 
     def reset(self) -> None:
         self.pid.reset()

@@ -183,7 +183,10 @@ class Planner:
         if self.leader is None or now - self.leader.seen_at > tp.extend_after_s:
             ip = self.p.intersection
             radius = {"LEFT": ip.tile_m / 2 + ip.lane_offset_m, "RIGHT": ip.tile_m / 2 - ip.lane_offset_m}
-            self.trail.extend_through_bend(now, radius, math.radians(tp.bend_min_deg), tp.bend_run_out_m)
+            # Our heading is the road before the bend only while we drive straight (not in a bend ourselves).
+            straight = abs(self._last_cmd[1]) <= tp.lane_guard_max_turn_radps
+            self.trail.extend_through_bend(now, radius, math.radians(tp.bend_min_deg), tp.bend_run_out_m,
+                                           own_heading=pose.theta if straight else None)
         self.trail.prune(now, pose)
         self.obstacles.follow_path(self.trail.points, pose)
 

@@ -109,6 +109,12 @@ lane:
   # loop behaves as at this speed: with fixed gains it was unstable from about 0.22 m/s (approaching a line at
   # 0.25, catching up at 0.45: robotarium2 seed 11 weaved from +19 to -41 to +52 deg on its approach).
   schedule_mps: 0.20
+  # A lane estimate's curvature (the lane fit from the map's bends; the default fit's is pulled towards a
+  # straight road) turns us by this times v*k at once, instead of the integral building it up as we drift
+  # off the bend; 0: off. The curvature past a change ahead is taken once we are within curvature_lead_s
+  # of it: the robot's dead time and yaw lag (robot.delay_s 0.15 + tau_w_s 0.25).
+  curvature_feedforward: 1.0
+  curvature_lead_s: 0.4
 
 intersection:
   approach_m: 0.60            # stop line (axle to line) within this -> APPROACHING_INTERSECTION

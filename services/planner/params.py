@@ -114,6 +114,8 @@ class Lane(_Group):
     d_tau_s: float
     min_speed_mps: float
     schedule_mps: float
+    curvature_feedforward: float
+    curvature_lead_s: float
 
 
 class Intersection(_Group):

@@ -70,13 +70,17 @@ class LeaderTrail:
         else:
             self.points = [p for p in self.points if not p.synthetic]
 
-    def extend_through_bend(self, t: float, radius: dict, min_turn_rad: float, run_out_m: float) -> bool:
+    def extend_through_bend(self, t: float, radius: dict, min_turn_rad: float, run_out_m: float,
+                            own_heading: Optional[float] = None) -> bool:
         """The leader vanished: if it was part-way round a bend, finish the bend for it.
 
         Duckietown bends turn a quarter circle with a radius known per side, and the
         marker turns away from us (or leaves the view) half-way round a tight one,
         just when we need the trail most. Measured from the direction of the oldest
-        trail point still ahead of us (the road before the bend), a heading change of
+        trail point still ahead of us (the road before the bend), or from our own
+        heading ``own_heading`` (None: not known to be the road's) where that turned
+        at least twice ``min_turn_rad`` and more than the trail the same way (the trail
+        began inside the bend: the leader was first seen there), a heading change of
         ``min_turn_rad`` or more is completed to 90 degrees along that side's radius,
         then ``run_out_m`` straight. Once per disappearance; a new fix discards it.
         """
@@ -85,6 +89,13 @@ class LeaderTrail:
         self.extended = True
         first, last = self.points[0], self.points[-1]
         turned = wrap_angle(last.heading - first.heading)
+        if own_heading is not None:
+            # At an episode's start the follower stood behind a leader already in a sharp bend: its trail
+            # began 70 deg into it, "turned" read 18 deg, nothing was completed, and the trail ended a
+            # third of the way round; the follower drove on out of the bend (ETH_small_intersect seed 12).
+            from_us = wrap_angle(last.heading - own_heading)
+            if from_us * turned >= 0.0 and abs(from_us) > max(abs(turned), 2.0 * min_turn_rad):
+                turned = from_us
         if abs(turned) < min_turn_rad:
             return False
         side = 1.0 if turned > 0 else -1.0
