@@ -139,3 +139,18 @@ def test_overlay_draws_on_a_copy(detector):
     img = overlay.draw(frame, det, cam, detector.p)
     assert img.shape == frame.shape and not np.array_equal(img, frame)
     assert np.array_equal(frame, cv2.imread(str(DATA / row["file"])))
+
+
+def test_the_overlay_draws_a_bend_where_the_fit_says_it_begins():
+    from services.lane.pose import LanePose
+
+    params = {"image": {"max_distance_m": 0.9}}
+    k = 1 / 0.428
+    arc = overlay._lane_curve(LanePose(True, "ok", curvature=k, curvature_ahead=k), 0.117, params)
+    # A marking 0.117 m left of the centre of a left bend lies on the concentric arc of radius 1/k - 0.117.
+    assert np.allclose(np.hypot(arc[:, 0], arc[:, 1] - 1 / k), 1 / k - 0.117, atol=2e-3)
+    entry = overlay._lane_curve(LanePose(True, "ok", curvature=0.0, curvature_ahead=-1 / 0.183,
+                                         change_ahead_m=0.2), 0.0, params)
+    before, after = entry[entry[:, 0] < 0.19], entry[entry[:, 0] > 0.25]
+    assert np.allclose(before[:, 1], 0.0)  # straight up to the change ...
+    assert len(after) and (after[:, 1] < -0.01).all()  # ... then the right bend

@@ -16,16 +16,21 @@ FIT = (255, 0, 255)
 
 
 def _lane_curve(pose, offset: float, params: dict) -> np.ndarray:
-    """Ground points (robot frame) of the fitted marking at ``offset``, 0.1..0.9 m ahead."""
-    s = np.linspace(0.0, 1.0, 30)
-    k, e, phi = pose.curvature, pose.lateral_m, pose.heading_rad
-    r = (1.0 / k - offset) if abs(k) > 1e-3 else None
-    if r is None:
-        lane = np.column_stack((s, np.full_like(s, offset)))
-    else:
-        ang = s / r
-        lane = np.column_stack((r * np.sin(ang), 1.0 / k - r * np.cos(ang)))
+    """Ground points (robot frame) of the fitted marking at ``offset``, up to 1 m along the lane and a quarter
+    turn: the lane centre's curvature at the foot point, and past ``change_ahead_m`` the one beyond (the fit
+    from the map's bends); a marking is the centre moved ``offset`` along its normal (concentric arcs)."""
+    ds = 1.0 / 80
+    s = np.arange(81) * ds
+    change = pose.change_ahead_m if pose.change_ahead_m > 0 else np.inf
+    kappa = np.where(s < change, pose.curvature, pose.curvature_ahead)
+    theta = np.concatenate(([0.0], np.cumsum(kappa[:-1] * ds)))
+    mid = theta + 0.5 * kappa * ds  # the heading half a step on: exact enough for an arc's chord
+    centre = np.column_stack((np.concatenate(([0.0], np.cumsum(np.cos(mid[:-1]) * ds))),
+                              np.concatenate(([0.0], np.cumsum(np.sin(mid[:-1]) * ds)))))
+    lane = centre + offset * np.column_stack((-np.sin(theta), np.cos(theta)))
+    lane = lane[np.abs(theta) <= math.pi / 2 + 1e-9]  # a Duckietown bend turns a quarter circle, no more
     # Lane frame -> robot frame: undo p = (0, e) + R(phi) q.
+    e, phi = pose.lateral_m, pose.heading_rad
     c, sn = math.cos(phi), math.sin(phi)
     d = lane - np.array([0.0, e])
     q = np.column_stack((c * d[:, 0] + sn * d[:, 1], -sn * d[:, 0] + c * d[:, 1]))
