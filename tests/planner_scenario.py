@@ -124,8 +124,10 @@ class World:
 
     def __init__(self, road: Road, gap_m: float = 0.45, leader_speed=0.2, seed: int = 0,
                  trackers: tuple[str, ...] = ("aruco",), noise: bool = True, fov_rad: float = math.radians(80),
-                 stop_line_range: tuple[float, float] = (0.12, 0.8), leader_pauses=()):
-        """``leader_pauses``: (arc length, seconds): the leader stands that long where it reaches each."""
+                 stop_line_range: tuple[float, float] = (0.12, 0.8), leader_pauses=(),
+                 facing_rad: float = math.radians(60)):
+        """``leader_pauses``: (arc length, seconds): the leader stands that long where it reaches each.
+        ``facing_rad``: the marker is seen turned at most this far from the camera's line of sight."""
         self.road = road
         self.rng = random.Random(seed)
         self.noise = noise
@@ -134,6 +136,7 @@ class World:
         self._paused_until = -1.0
         self.trackers = list(trackers)
         self.fov = fov_rad
+        self.facing_rad = facing_rad
         self.stop_line_range = stop_line_range
         self.t = 0.0
         self.seq = 0
@@ -201,8 +204,8 @@ class World:
         )
         dist, bearing, yaw = self.marker_in_follower()
         self.gaps.append(dist)
-        # The marker is seen when it is in the field of view and faces the camera within 60 deg.
-        facing = abs(wrap_angle(yaw - bearing)) < math.radians(60)
+        # The marker is seen when it is in the field of view and faces the camera (within 60 deg by default).
+        facing = abs(wrap_angle(yaw - bearing)) < self.facing_rad
         visible = dist < 1.5 and abs(bearing) < self.fov / 2 and facing
         targets = []
         for name in self.trackers:

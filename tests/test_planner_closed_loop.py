@@ -22,9 +22,9 @@ ROUTE = [("straight", 0.9), ("intersection", "LEFT"), ("straight", 0.6), ("curve
 
 
 def drive(pieces, seconds, policy="prefer=aruco", trackers=("aruco",), seed=0, leader_speed=0.2, hook=None,
-          leader_pauses=(), sets=()):
+          leader_pauses=(), sets=(), **world_args):
     world = sc.World(sc.build_road(pieces), seed=seed, trackers=trackers, leader_speed=leader_speed,
-                     leader_pauses=leader_pauses)
+                     leader_pauses=leader_pauses, **world_args)
     planner = Planner(planner_params.load(sets=sets), policy, camera_forward_m=sc.CAMERA_FORWARD)
     log = []
     for i in range(int(seconds * 30)):
@@ -208,3 +208,37 @@ def test_a_trail_skewed_by_odometry_drift_is_not_followed_off_the_lane(drift_deg
         worst[name] = max(abs(entry[4]) for entry in log[60:])
     assert worst["trail only"] > 0.075, worst  # the case: the trail alone leads it 8 cm off
     assert worst["guarded"] < 0.065, worst
+
+
+def blind_in_bends(i, world, planner):
+    """A drive() hook: from the first frame on, the lane service gives no estimate on a bend."""
+    if i:
+        return
+    observe = world.observe
+
+    def observe_blind():
+        frame = observe()
+        here = world._f_index
+        ahead = world.road.headings[min(here + 2, len(world.road.headings) - 1)]
+        if abs(math.remainder(ahead - world.road.headings[here], math.tau)) > 1e-3:
+            frame.lane = frame.lane.__class__(seq=frame.lane.seq, stamp=frame.lane.stamp, valid=False,
+                                              status="wrong_way")
+        return frame
+
+    world.observe = observe_blind
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_leader_first_seen_far_into_a_bend_is_followed_round_it(seed):
+    # ETH_small_intersect seed 12's start: the leader stands 0.6 m ahead, 70 deg into a sharp right bend,
+    # its marker seen turned 67 deg from the line of sight (ArUco reads it so), and leaves the view as it
+    # drives on; the lane service reads the bend badly (here: not at all). Its trail, begun inside the bend,
+    # turned too little to be completed from its own first point; the trail ended part-way round and the
+    # follower drove on out of the bend (here: it stops, lane lost, 0.64 m along).
+    pieces = [("straight", 0.39), ("curve", "RIGHT"), ("straight", 1.5)]
+    world, _, log = drive(pieces, 9.0, seed=seed, hook=blind_in_bends, facing_rad=math.radians(75))
+    assert not world.collided
+    assert "STOPPED" not in {entry[0] for entry in log}
+    worst = max(abs(entry[4]) for entry in log)
+    assert worst < 0.06, f"{100 * worst:.0f} cm off the lane centre"
+    assert world.follower_s()[0] > 1.2, "short of the exit road"
