@@ -89,7 +89,7 @@ class CommandLaw:
         faster than ``trail.lane_guard_max_turn_radps`` (``turning_radps``: our last yaw rate): in a bend the
         trail steers; once guarding, its own correction may turn faster."""
         tp = self.p.trail
-        if lane.valid and lane.status == "ok" and lane.confidence >= tp.lane_guard_confidence:
+        if self.lanes.confident(lane, tp.lane_guard_confidence):
             off = abs(self.lane_ctl.error(lane.lateral_offset_m, lane.heading_rad))
             engage = off >= tp.lane_guard_m and abs(turning_radps) <= tp.lane_guard_max_turn_radps
             self.lane_guarding = engage or (self.lane_guarding and off > tp.lane_release_m)

@@ -57,9 +57,11 @@ class LaneWatch:
         d = lane.lateral_offset_m  # the lane centre is d to our right
         self.grid.centre = (pose.x + d * math.sin(road), pose.y - d * math.cos(road), distance, road)
 
-    def confident(self, lane: schema.LaneEstimate) -> bool:
-        """Status ok and at least ``road.min_confidence``: an estimate the road may be taken from."""
-        return lane.valid and lane.status == "ok" and lane.confidence >= self.p.min_confidence
+    def confident(self, lane: schema.LaneEstimate, min_confidence: Optional[float] = None) -> bool:
+        """Status ok and at least ``min_confidence`` (default ``road.min_confidence``: an estimate the road may
+        be taken from)."""
+        least = self.p.min_confidence if min_confidence is None else min_confidence
+        return lane.valid and lane.status == "ok" and lane.confidence >= least
 
     def grid_lane(self, pose: Pose, distance: float,
                   lane: Optional[schema.LaneEstimate] = None) -> tuple[float, Optional[float]]:
