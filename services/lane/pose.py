@@ -294,6 +294,7 @@ def _fit(q, o, kind, seg_a, seg_b, seg_off, fp, lane, none, behind: bool = False
     # Ahead of the foot point the curvature is x[2] unless a two-piece fit changes it there (x[4] > 0);
     # a four-parameter fit's x[3] is the road behind us.
     changes_ahead = len(x) == 5 and x[4] > 0.0
-    return LanePose(True, "ok" if both else "one_line", e, phi, float(x[2]), float(x[3] if changes_ahead else x[2]),
-                    float(x[4]) if changes_ahead else 0.0, float(confidence), rms, keep,
-                    none.yellow_points, none.white_points)
+    return LanePose(True, "ok" if both else "one_line", e, phi, curvature=float(x[2]),
+                    curvature_ahead=float(x[3] if changes_ahead else x[2]),
+                    change_ahead_m=float(x[4]) if changes_ahead else 0.0, confidence=float(confidence), rms_m=rms,
+                    inliers=keep, yellow_points=none.yellow_points, white_points=none.white_points)

@@ -83,7 +83,6 @@ class LaneController:
         self.min_speed_mps = min_speed_mps
         self.schedule_mps = schedule_mps
         self.curvature_feedforward, self.curvature_lead_s = curvature_feedforward, curvature_lead_s
-        self.omega_max = omega_max
         self.kp, self.ki = kp, ki
         self.pid = PID(kp, ki, kd, out_limit=omega_max, i_limit=i_limit, d_tau_s=d_tau_s)
 
@@ -116,7 +115,8 @@ class LaneController:
         omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps)
         if speed_mps < self.min_speed_mps:
             return 0.0
-        return clamp(omega + self.curvature_feedforward * speed_mps * curvature_per_m, -self.omega_max, self.omega_max)
+        limit = self.pid.out_limit
+        return clamp(omega + self.curvature_feedforward * speed_mps * curvature_per_m, -limit, limit)
 
     def reset(self) -> None:
         self.pid.reset()
