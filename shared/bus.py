@@ -340,13 +340,17 @@ class Node:
 
     # publishing
 
-    def publisher(self, topic: keys.Topic, **fmt) -> "TypedPublisher":
+    def publisher(self, topic: keys.Topic, *, lossless: bool = False, **fmt) -> "TypedPublisher":
+        """A typed publisher on ``topic``. A latest-only topic's messages are dropped when the link is
+        congested (a newer one follows); ``lossless`` blocks instead, for a publisher that must not lose one
+        (the lockstep sim: it waits for each frame's Command anyway, and a frame lost costs a timeout)."""
         key = topic.key(robot=fmt.pop("robot", self.robot), **fmt)
         if "*" in key:
             raise ValueError(f"cannot publish on a wildcard key {key!r}: name the tracker")
+        block = lossless or not topic.latest_only
         zpub = self.session.declare_publisher(
             key,
-            congestion_control=zenoh.CongestionControl.DROP if topic.latest_only else zenoh.CongestionControl.BLOCK,
+            congestion_control=zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP,
             priority=zenoh.Priority.DATA if topic.latest_only else zenoh.Priority.INTERACTIVE_HIGH,
             express=not topic.latest_only,
         )

@@ -73,6 +73,29 @@ def test_images_are_latest_only_for_a_slow_consumer(router):
         assert [lanes.take().msg.seq for _ in range(lanes.pending())] == list(range(30))
 
 
+def test_a_lossless_publisher_blocks_where_a_latest_only_topic_would_drop(router):
+    # Zenoh drops a latest-only topic's message on a congested link (a newer one follows); the lockstep sim
+    # must lose no frame, so its camera publisher blocks instead. Every frame of a burst of full-size
+    # images then reaches a FIFO subscriber, in order.
+    import zenoh
+
+    with bus.Node("pub", router.args(), handle_signals=False) as a, \
+            bus.Node("sub", router.args(), handle_signals=False) as b:
+        images = b.subscribe(keys.CAMERA_IMAGE, latest_only=False)
+        time.sleep(0.5)
+        assert a.publisher(keys.CAMERA_IMAGE)._zpub.congestion_control == zenoh.CongestionControl.DROP
+        pub = a.publisher(keys.CAMERA_IMAGE, lossless=True)
+        assert pub._zpub.congestion_control == zenoh.CongestionControl.BLOCK
+        time.sleep(0.5)
+        frame = bytes(640 * 480 * 3)
+        for seq in range(40):
+            pub.put(schema.Image(seq=seq, width=640, height=480, data=frame))
+        deadline = time.monotonic() + 15
+        while images.pending() < 40 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert [images.take().msg.seq for _ in range(images.pending())] == list(range(40))
+
+
 def test_liveliness_token_follows_the_node(router):
     with bus.Node("watcher", router.args(), handle_signals=False) as watcher:
         seen = []

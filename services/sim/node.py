@@ -55,7 +55,9 @@ class SimService:
         self.clock = params.clock
         self.encoding = params.camera.encoding
         self.seq = 0
-        self.images = node.publisher(keys.CAMERA_IMAGE)
+        # Lockstep waits for each frame's Command: a frame dropped on a congested link (a 900 kB image on a
+        # loaded machine) would cost a timeout and a STOP step, and two runs of one seed would differ.
+        self.images = node.publisher(keys.CAMERA_IMAGE, lossless=self.clock == "lockstep")
         self.infos = node.publisher(keys.CAMERA_INFO)
         self.truths = node.publisher(keys.SIM_TRUTH)
         self.episodes = node.publisher(keys.SIM_EPISODE)
