@@ -29,6 +29,7 @@ class Watch:
     def __init__(self, node: Node, procs: dict):
         self.truths = node.subscribe(keys.SIM_TRUTH, latest_only=False)
         self.states = node.subscribe(keys.PLANNER_STATE, latest_only=False)
+        self.lanes = node.subscribe(keys.LANE, latest_only=False)
         self.procs = procs
         self.truth: schema.GroundTruth | None = None
         self.state: schema.PlannerState | None = None
@@ -37,6 +38,8 @@ class Watch:
         self.collided = False
         self.state_log: list[schema.PlannerState] = []
         self.speeds: list[float] = []  # the follower's true speed, every GroundTruth
+        self.lane_log: list[schema.LaneEstimate] = []
+        self.truth_by_seq: dict[int, schema.GroundTruth] = {}
 
     def pump(self, seconds: float) -> None:
         deadline = time.monotonic() + seconds
@@ -45,6 +48,7 @@ class Watch:
             if got is not None:
                 t = got.msg
                 self.truth = t
+                self.truth_by_seq[t.seq] = t
                 self.speeds.append(t.follower_speed_mps)
                 self.collided |= t.collision
                 for ev in t.events:
@@ -53,6 +57,8 @@ class Watch:
             while (st := self.states.recv(timeout=0.0)) is not None:
                 self.state = st.msg
                 self.state_log.append(st.msg)
+            while (lane := self.lanes.recv(timeout=0.0)) is not None:
+                self.lane_log.append(lane.msg)
             for name, proc in self.procs.items():
                 assert proc.alive(), f"{name} died:\n{proc.output()[-3000:]}"
 
@@ -80,8 +86,38 @@ class SpeedLog:
 
 def no_stop_since(w: Watch, mark: int) -> list:
     """The STOPPED states the planner reported since ``mark``, other than for a leader too close."""
-    return [(s.state, s.reason, s.tracker) for s in w.state_log[mark:]
+    return [(s.seq, s.state, s.reason, s.tracker) for s in w.state_log[mark:]
             if s.state == "STOPPED" and s.reason != "leader_too_close"]
+
+
+def _num(x) -> str:
+    return "-" if x is None else f"{x:+.3f}"
+
+
+def stops_explained(w: Watch, stops: list) -> str:
+    """The stops, with the planner's states, the lane estimates and the truth of the frames before the first,
+    the turns so far and the planner's log: what a lane_lost was."""
+    if not stops:
+        return ""
+    first = stops[0][0]
+    states = {s.seq: s for s in w.state_log}
+    rows = []
+    for lane in w.lane_log:
+        if first - 150 <= lane.seq <= first:
+            t, st = w.truth_by_seq.get(lane.seq), states.get(lane.seq)
+            if st is None and lane.seq % 3:
+                continue
+            truth = (f"truth {t.tile_kind} {t.tile} offset {_num(t.lane_offset_m)} heading {_num(t.lane_heading_rad)}"
+                     if t else "no truth")
+            state = f"{st.state} {st.reason} {st.tracker} queue {st.queue} gap {_num(st.gap_m)}" if st else ""
+            rows.append(f"  {lane.seq}: lane {lane.status} conf {lane.confidence:.2f} "
+                        f"off {lane.lateral_offset_m:+.3f} head {lane.heading_rad:+.3f} "
+                        f"k {lane.curvature_per_m:+.1f}/{lane.curvature_ahead_per_m:+.1f}"
+                        f"@{lane.curvature_change_m:.2f} "
+                        f"y/w/r {lane.yellow_segments}/{lane.white_segments}/{lane.red_segments} "
+                        f"mem {lane.remembered_points}; {truth}; {state}")
+    return (f"stops {stops}; turns: leader {w.leader_turns}, follower {w.follower_turns}\n" + "\n".join(rows)
+            + f"\nplanner:\n{w.procs['planner'].output()[-4000:]}")
 
 
 @pytest.mark.timeout(480)  # four swaps in lockstep with two trackers; about 2-3 min on an idle 2-core box
@@ -116,7 +152,7 @@ def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
             procs.pop(kill).stop()
             w.until(f"the planner uses {to}", lambda: w.state.tracker == to, 10.0)
             w.pump(3.0)
-            assert not no_stop_since(w, mark), no_stop_since(w, mark)
+            assert not no_stop_since(w, mark), stops_explained(w, no_stop_since(w, mark))
             assert speed.least() > 0.02, f"the follower stopped for the switch to {to}: least speed {speed.least()}"
             assert kill not in w.state.trackers_alive
 
@@ -129,7 +165,8 @@ def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
         procs.pop("dolo").stop()
         w.until("DOLO is gone from the planner's view", lambda: "dolo" not in w.state.trackers_alive, 10.0)
         w.pump(3.0)
-        assert not no_stop_since(w, mark) and w.state.tracker == "aruco"
+        assert not no_stop_since(w, mark), stops_explained(w, no_stop_since(w, mark))
+        assert w.state.tracker == "aruco"
         assert speed.least() > 0.02, f"the follower stopped when DOLO died: least speed {speed.least()}"
         # 4. DOLO started again rejoins: alive to the planner, and it takes over when ArUco goes once more.
         procs["dolo"] = pipe.start("dolo", name="dolo2")

@@ -59,7 +59,8 @@ class CommandLaw:
         v = self.speed.update(min(v_target, self.p.speed.max_mps), dt)
         if state in sm.MANOEUVRES and path is not None:
             omega_max = self.p.lane.omega_max
-            return v, clamp(v * path.curvature(pose), -omega_max, omega_max)
+            at = self.odom.predict(self.p.robot.delay_s) if self.p.intersection.pursue_predicted else pose
+            return v, clamp(v * path.curvature(at), -omega_max, omega_max)
         virtual = self._approach_lane(pose, lane) if state == sm.APPROACHING_INTERSECTION else None
         guarded = self._lane_guard(lane, last_omega)
         kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None and not guarded else None
@@ -86,12 +87,12 @@ class CommandLaw:
         the trail, until it is back within ``trail.lane_release_m``. No good estimate this frame: the trail (it
         finishes a bend the leader went round out of view; held on, the PID had nothing to steer by and the
         follower drove straight on out of a bend: robotarium2 seed 11). It takes over only while we turn no
-        faster than ``trail.lane_guard_max_turn_radps`` (``turning_radps``: our last yaw rate): in a bend the
+        faster than ``driving.straight_max_radps`` (``turning_radps``: our last yaw rate): in a bend the
         trail steers; once guarding, its own correction may turn faster."""
         tp = self.p.trail
         if self.lanes.confident(lane, tp.lane_guard_confidence):
             off = abs(self.lane_ctl.error(lane.lateral_offset_m, lane.heading_rad))
-            engage = off >= tp.lane_guard_m and abs(turning_radps) <= tp.lane_guard_max_turn_radps
+            engage = off >= tp.lane_guard_m and self.p.driving.straight(turning_radps)
             self.lane_guarding = engage or (self.lane_guarding and off > tp.lane_release_m)
         else:
             self.lane_guarding = False

@@ -55,20 +55,23 @@ class PID:
         self._deriv = 0.0
         self.output = 0.0
 
-    def update(self, setpoint: float, measurement: float, dt: float, freeze_integral: bool = False) -> float:
+    def update(self, setpoint: float, measurement: float, dt: float, freeze_integral: bool = False,
+               gain: float = 1.0) -> float:
+        """``gain``: kp and ki scaled by this for this update (gain scheduling; the PID's own stay as given)."""
+        kp, ki = self.kp * gain, self.ki * gain
         error = setpoint - measurement
         if self._last_meas is not None and dt > 0:
             raw = -(measurement - self._last_meas) / dt
             alpha = dt / (self.d_tau_s + dt)
             self._deriv += alpha * (raw - self._deriv)
         self._last_meas = measurement
-        unsat = self.kp * error + self.integral + self.kd * self._deriv
-        if not freeze_integral and dt > 0 and self.ki != 0.0:
-            step = self.ki * error * dt
+        unsat = kp * error + self.integral + self.kd * self._deriv
+        if not freeze_integral and dt > 0 and ki != 0.0:
+            step = ki * error * dt
             pushing_out = (unsat >= self.out_limit and step > 0) or (unsat <= -self.out_limit and step < 0)
             if not pushing_out:
                 self.integral = clamp(self.integral + step, -self.i_limit, self.i_limit)
-        self.output = clamp(self.kp * error + self.integral + self.kd * self._deriv, -self.out_limit, self.out_limit)
+        self.output = clamp(kp * error + self.integral + self.kd * self._deriv, -self.out_limit, self.out_limit)
         return self.output
 
 
@@ -83,7 +86,6 @@ class LaneController:
         self.min_speed_mps = min_speed_mps
         self.schedule_mps = schedule_mps
         self.curvature_feedforward, self.curvature_lead_s = curvature_feedforward, curvature_lead_s
-        self.kp, self.ki = kp, ki
         self.pid = PID(kp, ki, kd, out_limit=omega_max, i_limit=i_limit, d_tau_s=d_tau_s)
 
     @classmethod
@@ -108,11 +110,10 @@ class LaneController:
     def update(self, lateral_offset_m: float, heading_rad: float, speed_mps: float, dt: float,
                curvature_per_m: float = 0.0) -> float:
         """``curvature_per_m``: the lane's, for the feed-forward (``curvature_for``; 0: a straight road)."""
-        s = self.scale(speed_mps)
-        self.pid.kp, self.pid.ki = self.kp / s, self.ki / s
         y = self.error(lateral_offset_m, heading_rad, speed_mps)
         # Standing still, there is no curve to integrate against: hold the integral.
-        omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps)
+        omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps,
+                                gain=1.0 / self.scale(speed_mps))
         if speed_mps < self.min_speed_mps:
             return 0.0
         limit = self.pid.out_limit

@@ -184,7 +184,7 @@ class Planner:
             ip = self.p.intersection
             radius = {"LEFT": ip.tile_m / 2 + ip.lane_offset_m, "RIGHT": ip.tile_m / 2 - ip.lane_offset_m}
             # Our heading is the road before the bend only while we drive straight (not in a bend ourselves).
-            straight = abs(self._last_cmd[1]) <= tp.lane_guard_max_turn_radps
+            straight = self.p.driving.straight(self._last_cmd[1])
             self.trail.extend_through_bend(now, radius, math.radians(tp.bend_min_deg), tp.bend_run_out_m,
                                            own_heading=pose.theta if straight else None)
         self.trail.prune(now, pose)
@@ -238,6 +238,8 @@ class Planner:
             return False
         gap_m, fix_t = along
         speed = self.trail.leader_speed(fix_t) or 0.0
+        if self.p.leader.moving_at_cruise and speed >= self.p.leader.standing_mps:
+            speed = max(speed, self.p.speed.cruise_mps)
         return gap_m + speed * (now - fix_t) > far_m
 
     def _leader_crossing(self, now: float) -> bool:
@@ -256,7 +258,7 @@ class Planner:
     def _observe_lane(self, lane: schema.LaneEstimate, pose: Pose, now: float) -> None:
         """The road grid, the lane-lost clock and the stop line's sightings, from this frame's lane estimate."""
         in_manoeuvre = self.fsm.state in sm.MANOEUVRES or self.crossing.path is not None
-        self.lanes.fold_in(lane, pose, self.odom.distance, self._last_cmd[1],
+        self.lanes.fold_in(lane, pose, self.odom.distance, self.p.driving.straight(self._last_cmd[1]),
                            along_grid=self.fsm.state in sm.IN_LANE and self.crossing.path is None)
         self.lanes.note(lane.valid or in_manoeuvre or self._trail_guides(pose), now)
         if lane.stop_line_distance_m is not None:

@@ -90,6 +90,10 @@ leader:
   # (realistic suite, udem1 seed 11). A leader lost while moving is not held to: the marker turns away in
   # every tight bend, and holding there lost the leader for good (measured, tests/test_planner_closed_loop.py).
   standing_mps: 0.05
+  # Out of view in a manoeuvre, a leader last seen moving (standing_mps or more) is taken on at cruise_mps at
+  # least, not at its speed at the last fix: it is seen last as it pulls away from its line, still slow.
+  # For speed.catch_up_mps (core.py _catching_up).
+  moving_at_cruise: false
   standing_hold_s: 3.0
 
 lane:
@@ -130,6 +134,11 @@ intersection:
   finish_m: 0.02              # path done this close to its end
   cooldown_m: 0.30            # stop lines are ignored this far after a manoeuvre (the far side's lines)
   lookahead_m: {LEFT: 0.15, RIGHT: 0.10, STRAIGHT: 0.20}
+  # Pure pursuit on the intersection path from where we will be once the commands in flight have acted
+  # (robot.delay_s ahead, as the trail's pursuit is), not from where we are: with the robot's dead time in
+  # the loop the follower swung wide of a tight RIGHT at speed (tests/planner_scenario.py: 3-7 cm off,
+  # 2-4 cm predicted; at 0.30 m/s one of three RIGHTs was lost without it).
+  pursue_predicted: false
   # At the line (WAITING_AT_STOP_LINE): stand pause_s at rest, from when our speed (odometry's model of it) is
   # below rest_mps (Duckietown's traffic code: "full stop at the stop line is mandatory", no duration given;
   # 0 keeps the published benchmark figures, made without a stop), and with nothing queued wait up to wait_s
@@ -154,7 +163,7 @@ road:
   start_sigma_deg: 5.0        # the grid at the start (0: along our first heading), 1 sigma
   min_confidence: 0.6         # lane estimates folded in: status ok, this confident ...
   max_heading_rad: 0.35       # ... heading error below this ...
-  max_turn_radps: 0.5         # ... while we are not turning (bends are not along the grid) ...
+                              # ... while we drive straight (driving: bends are not along the grid) ...
   min_stop_line_m: 0.35       # ... and no stop line this close (a cross street's lines skew the estimate)
   memory_m: 0.5               # the lane centre from an estimate this recent places the path's entry
   approach_on_grid: true      # APPROACHING_INTERSECTION steers on that lane centre along the grid road
@@ -181,6 +190,12 @@ node:
 # filled in from shared/contract.py's FOLLOWER_RESPONSE, which the DOLO tracker's ego-motion uses
 # too (override with --set robot.delay_s=...).
 
+driving:
+  # Our last yaw rate at most this: we drive straight on, not round a bend. Only then does the road grid
+  # take lane estimates (road), the lane guard take over from the trail (trail.lane_guard_m), the trail's
+  # bend get measured from our own heading (trail.extend_after_s).
+  straight_max_radps: 0.5
+
 trail:
   enabled: true               # steer along the leader's trail where it reaches far enough ahead
   lookahead_m: 0.25           # pure-pursuit look-ahead on the trail (from the axle, after the dead time)
@@ -199,10 +214,9 @@ trail:
   lane_guard_m: 0.06
   lane_release_m: 0.03
   lane_guard_confidence: 0.6
-  # ... on straight road only: while we turn faster than this (a bend, the trail round it) the lane's
+  # ... while we drive straight only (driving.straight_max_radps): in a bend (the trail round it) the lane's
   # direction turns under us and the straight look-ahead error misreads it. With estimates on sharp bends
   # (lane fit.retry_starts) the guard steered left in a right bend and off the road (ETH_small_intersect s12).
-  lane_guard_max_turn_radps: 0.5
 
 obstacles:
   # Stop for an object in our lane ahead (services/planner/obstacle_watch.py), from the detectors'

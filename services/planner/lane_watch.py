@@ -32,12 +32,13 @@ class LaneWatch:
     def invalid_for(self, now: float) -> Optional[float]:
         return None if self.invalid_since is None else now - self.invalid_since
 
-    def fold_in(self, lane: schema.LaneEstimate, pose: Pose, distance: float, turning_radps: float,
+    def fold_in(self, lane: schema.LaneEstimate, pose: Pose, distance: float, straight: bool,
                 along_grid: bool) -> None:
         """A good lane estimate on straight road moves the grid and leaves a lane-centre point.
 
-        ``along_grid``: we are in a lane state and on no intersection path; in bends and intersections,
-        and on weak estimates, the lane is not along the grid.
+        ``straight``: our yaw rate says we drive straight on (PlannerParams.driving). ``along_grid``: we are
+        in a lane state and on no intersection path; in bends and intersections, and on weak estimates, the
+        lane is not along the grid.
         """
         p = self.p
         if self._last_motion is not None:
@@ -46,7 +47,7 @@ class LaneWatch:
                               math.radians(p.drift_deg_per_sqrt_m) ** 2)
         self._last_motion = (pose.theta, distance)
         good = (self.confident(lane) and abs(lane.heading_rad) < p.max_heading_rad
-                and abs(turning_radps) < p.max_turn_radps
+                and straight
                 and (lane.stop_line_distance_m is None or lane.stop_line_distance_m > p.min_stop_line_m))
         if not good or not along_grid:
             return

@@ -101,6 +101,7 @@ class Leader(_Group):
     search_m: float
     search_mps: float
     standing_mps: float
+    moving_at_cruise: bool
     standing_hold_s: float
 
 
@@ -133,6 +134,7 @@ class Intersection(_Group):
     cooldown_m: float
     lookahead_m: PerAction
     default_action: Action
+    pursue_predicted: bool
     pause_s: float
     rest_mps: float
     wait_s: float
@@ -148,7 +150,6 @@ class Road(_Group):
     start_sigma_deg: float
     min_confidence: float
     max_heading_rad: float
-    max_turn_radps: float
     min_stop_line_m: float
     memory_m: float
     approach_on_grid: bool
@@ -172,6 +173,14 @@ class NodeParams(_Group):
     state_hz: float
 
 
+class Driving(_Group):
+    straight_max_radps: float
+
+    def straight(self, omega_radps: float) -> bool:
+        """Our yaw rate says we drive straight on (not round a bend)."""
+        return abs(omega_radps) <= self.straight_max_radps
+
+
 class Robot(_Group):
     delay_s: float
     tau_v_s: float
@@ -189,7 +198,6 @@ class Trail(_Group):
     lane_guard_m: float
     lane_release_m: float
     lane_guard_confidence: float
-    lane_guard_max_turn_radps: float
 
 
 class Obstacles(_Group):
@@ -217,6 +225,7 @@ class PlannerParams(_Group):
     manoeuvre: Manoeuvre
     node: NodeParams
     robot: Robot
+    driving: Driving
     trail: Trail
     obstacles: Obstacles
 
