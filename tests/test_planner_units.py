@@ -248,8 +248,9 @@ def test_action_queue_is_fifo_bounded_and_refuses_junk():
         q.push("UTURN")
 
 
-def leader_through(action: str, noise=0.0, stop_after: float = 1.0):
-    """Feed a detector a follower parked 0.5 m before a stop line and a leader driving through it."""
+def leader_through(action: str, noise=0.0, stop_after: float = 1.0, unseen: tuple[float, float] = (0.0, 0.0)):
+    """Feed a detector a follower parked 0.5 m before a stop line and a leader driving through it; not seen
+    while it is ``unseen`` (from, to) metres past the line."""
     import random
 
     rng = random.Random(3)
@@ -269,7 +270,7 @@ def leader_through(action: str, noise=0.0, stop_after: float = 1.0):
             px, py = curve.point(u)
             x, y, h = 0.5 + px, py, curve.heading(u)
         d, b = math.hypot(x, y), math.atan2(y, x)
-        if abs(b) < math.radians(40):  # in the camera's view
+        if abs(b) < math.radians(40) and not unseen[0] <= s < unseen[1]:  # in the camera's view
             det.observe_leader(t, pose, d + rng.gauss(0, noise), b + rng.gauss(0, noise), h + rng.gauss(0, 5 * noise))
         det.update(t)
         t += DT
@@ -282,6 +283,17 @@ def test_detector_queues_what_the_leader_did_at_the_intersection(action, noise):
     q, det = leader_through(action, noise, stop_after={LEFT: 0.64, RIGHT: 0.27, STRAIGHT: 0.585}[action])
     assert q.items() == [action]
     assert det.decisions == [action]
+
+
+def test_detector_waits_out_a_leader_lost_early_in_its_turn_rather_than_call_it_straight():
+    # tests/test_e2e.py, with ArUco alone (DOLO killed): the marker lost for a moment 0.13 m into a LEFT,
+    # turned 17 deg so far, and the detector queued STRAIGHT (lost with under 20 deg, half of straight_m
+    # driven); the follower went straight on at a T junction and off the road. Seen again, turned: LEFT.
+    q, det = leader_through(LEFT, stop_after=0.64, unseen=(0.13, 0.35))
+    assert det.decisions == [LEFT]
+    # a leader that goes straight and is lost just as far past the line is called STRAIGHT once seen again
+    q, det = leader_through(STRAIGHT, stop_after=0.585, unseen=(0.13, 0.35))
+    assert det.decisions == [STRAIGHT]
 
 
 def test_detector_ignores_a_leader_turning_in_a_curve_without_a_stop_line():

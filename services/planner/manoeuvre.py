@@ -13,8 +13,10 @@ manoeuvre is decided over a window of samples, not one frame:
 - STRAIGHT when the leader has gone ``straight_m`` past the line with the
   median within +/- ``straight_rad``;
 - if the leader vanishes first (a right turn leaves the camera's view
-  quickly), the samples it left decide with the looser ``lost_turn_rad``,
-  else its last bearing (gone off the left edge: LEFT).
+  quickly), the samples it left decide with the looser ``lost_turn_rad``;
+  turned less, nothing is decided until it is seen again, or until the
+  follower is at the line, where its last bearing decides (gone off the
+  left edge: LEFT).
 
 A curve has no stop line, so it never feeds the queue. The decision is queued;
 the follower pops it when it reaches that stop line.
@@ -222,7 +224,15 @@ class ManoeuvreDetector:
             if forced and past:
                 return self._by_bearing(past[-1][0].bearing)
             return None
-        recent = [dpsi for _, _, dpsi in past[-self.window:]]
+        # The samples since the leader was last out of view: across a gap the ones before it are stale (seen
+        # again turned 50 deg, a window still holding four from before the gap read straight on).
+        run = len(past)
+        while run > 1 and past[run - 1][0].t - past[run - 2][0].t <= self.lost_s:
+            run -= 1
+        since_gap = past[run - 1:]
+        if len(since_gap) < self.min_samples and not forced:
+            return None  # seen again only just now: wait for a few frames of it (at the line: all we have)
+        recent = [dpsi for _, _, dpsi in (since_gap if len(since_gap) >= self.min_samples else past)[-self.window:]]
         med = statistics.median(recent)
         if med >= self.turn_rad:
             return LEFT
@@ -233,13 +243,14 @@ class ManoeuvreDetector:
             return STRAIGHT
         last_t = past[-1][0].t
         if forced or t - last_t > self.lost_s:
-            # The leader left the view (or we are out of time) mid-manoeuvre.
+            # The leader left the view (or we are out of time) mid-manoeuvre: turned enough, it turned (a
+            # right turn leaves the view quickly). Turned little, nothing is decided until it is seen again
+            # or we are at the line (forced): a LEFT has turned under 20 deg 0.13 m past the line, and a
+            # marker lost there for a moment was called STRAIGHT (tests/test_e2e.py with ArUco alone).
             if med >= self.lost_turn_rad:
                 return LEFT
             if med <= -self.lost_turn_rad:
                 return RIGHT
-            if abs(med) <= self.straight_rad and not forced:
-                return STRAIGHT if furthest >= 0.5 * self.straight_m else self._by_bearing(past[-1][0].bearing)
             return self._by_bearing(past[-1][0].bearing) if forced else None
         return None
 
