@@ -4,7 +4,9 @@ A node opens one Zenoh session, declares a liveliness token, publishes typed
 messages and receives typed, validated messages. Malformed payloads are counted
 and logged once per kind of fault; they never reach the service or crash it.
 Images go latest-only (a ring of one) so a slow consumer never builds a
-backlog; small messages queue FIFO.
+backlog, and are dropped on a congested link (a newer one follows) unless the
+publisher is lossless (the lockstep sim: a frame lost costs a timeout); small
+messages queue FIFO and block rather than drop.
 
 Defaults: client of a router at tcp/127.0.0.1:7447, multicast scouting off
 (it does not cross Docker networks). Override with --connect/--listen/--mode/
