@@ -56,9 +56,9 @@ class PID:
         self.output = 0.0
 
     def update(self, setpoint: float, measurement: float, dt: float, freeze_integral: bool = False,
-               gain: float = 1.0) -> float:
-        """``gain``: kp and ki scaled by this for this update (gain scheduling; the PID's own stay as given)."""
-        kp, ki = self.kp * gain, self.ki * gain
+               gain_divisor: float = 1.0) -> float:
+        """``gain_divisor``: kp and ki divided by this for this update (gain scheduling; the PID's own stay)."""
+        kp, ki = self.kp / gain_divisor, self.ki / gain_divisor
         error = setpoint - measurement
         if self._last_meas is not None and dt > 0:
             raw = -(measurement - self._last_meas) / dt
@@ -113,7 +113,7 @@ class LaneController:
         y = self.error(lateral_offset_m, heading_rad, speed_mps)
         # Standing still, there is no curve to integrate against: hold the integral.
         omega = self.pid.update(0.0, y, dt, freeze_integral=speed_mps < self.min_speed_mps,
-                                gain=1.0 / self.scale(speed_mps))
+                                gain_divisor=self.scale(speed_mps))
         if speed_mps < self.min_speed_mps:
             return 0.0
         limit = self.pid.out_limit
