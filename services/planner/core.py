@@ -79,6 +79,7 @@ class Planner:
         self.defaults_used = 0  # stop lines reached with no evidence of the leader's manoeuvre at all
         self._now: Optional[float] = None
         self._last_seq = 0
+        self._last_fix: Optional[tuple[float, float, float]] = None  # (frame time, gap, our odometer) last measured
         self._last_cmd = (0.0, 0.0)
         self._lane_stale = False
         self._red_line_seen_at: Optional[float] = None  # the last frame with a stop line in view
@@ -179,6 +180,7 @@ class Planner:
                                          self.leader.yaw_rad)
             if self.leader.seen_at >= now:  # measured this frame, not the filter coasting
                 self.trail.add(now, pose, self.leader.distance_m, self.leader.bearing_rad, self.leader.yaw_rad)
+                self._last_fix = (now, self.leader.distance_m, self.odom.distance)
         tp = self.p.trail
         if self.leader is None or now - self.leader.seen_at > tp.extend_after_s:
             ip = self.p.intersection
@@ -227,18 +229,27 @@ class Planner:
     def _catching_up(self, now: float, pose: Pose) -> bool:
         """In a manoeuvre with the leader farther than the band: seen; or out of view round the turn for less
         than ``leader.lost_s``, taken on along its trail from its last fix at its speed there (as the gap in
-        a bend is)."""
+        a bend is). With ``leader.reckon_out_of_view``, a leader last seen moving is taken on at cruise_mps at
+        least, and where its trail does not reach ahead of us (we are turning off it) its gap is its last
+        one less what we drove since."""
         if self.fsm.state not in sm.MANOEUVRES:
             return False
         far_m = self.p.gap.target_m + self.p.gap.band_m
         if self.leader is not None:
             return self.leader.distance_m > far_m
-        along = self.trail.gap_along(pose)
-        if along is None or self.leader_watch.unseen_for(now) > self.p.leader.lost_s:
+        if self.leader_watch.unseen_for(now) > self.p.leader.lost_s:
             return False
-        gap_m, fix_t = along
+        reckon = self.p.leader.reckon_out_of_view
+        along = self.trail.gap_along(pose)
+        if along is not None:
+            gap_m, fix_t = along
+        elif reckon and self._last_fix is not None:
+            fix_t, fix_gap_m, fix_odometer = self._last_fix
+            gap_m = fix_gap_m - (self.odom.distance - fix_odometer)
+        else:
+            return False
         speed = self.trail.leader_speed(fix_t) or 0.0
-        if self.p.leader.moving_at_cruise and speed >= self.p.leader.standing_mps:
+        if reckon and speed >= self.p.leader.standing_mps:
             speed = max(speed, self.p.speed.cruise_mps)
         return gap_m + speed * (now - fix_t) > far_m
 

@@ -90,10 +90,11 @@ leader:
   # (realistic suite, udem1 seed 11). A leader lost while moving is not held to: the marker turns away in
   # every tight bend, and holding there lost the leader for good (measured, tests/test_planner_closed_loop.py).
   standing_mps: 0.05
-  # Out of view in a manoeuvre, a leader last seen moving (standing_mps or more) is taken on at cruise_mps at
-  # least, not at its speed at the last fix: it is seen last as it pulls away from its line, still slow.
-  # For speed.catch_up_mps (core.py _catching_up).
-  moving_at_cruise: false
+  # Out of view in a manoeuvre, for speed.catch_up_mps (core.py _catching_up): a leader last seen moving
+  # (standing_mps or more) is taken on at cruise_mps at least, not at its speed at the last fix (it is seen
+  # last as it pulls away from its line, still slow); where its trail does not reach ahead of us (we are
+  # turning off it), its gap is the last one measured less what we drove since.
+  reckon_out_of_view: false
   standing_hold_s: 3.0
 
 lane:

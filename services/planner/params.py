@@ -101,7 +101,7 @@ class Leader(_Group):
     search_m: float
     search_mps: float
     standing_mps: float
-    moving_at_cruise: bool
+    reckon_out_of_view: bool
     standing_hold_s: float
 
 
