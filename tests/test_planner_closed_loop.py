@@ -242,3 +242,53 @@ def test_a_leader_first_seen_far_into_a_bend_is_followed_round_it(seed):
     worst = max(abs(entry[4]) for entry in log)
     assert worst < 0.06, f"{100 * worst:.0f} cm off the lane centre"
     assert world.follower_s()[0] > 1.2, "short of the exit road"
+
+
+def test_a_tight_right_at_catch_up_speed_is_pursued_from_where_the_robot_will_be():
+    # With the robot's dead time in the loop, pure pursuit from the pose of now swung wide of a tight RIGHT at
+    # speed (the follower, standing at its lines, crosses at speed.catch_up_mps to catch the leader up); at
+    # 0.30 m/s one of three seeds lost the RIGHT. From the pose the commands in flight will have brought us to
+    # (intersection.pursue_predicted) it keeps within a few centimetres at 0.35.
+    road = road_of(THREE)
+    pauses = [(line, 1.0) for line in road.stop_lines]
+    worst = {}
+    for name, sets in (("predicted", []), ("from now", ["intersection.pursue_predicted=false",
+                                                        "speed.catch_up_mps.RIGHT=0.30"])):
+        worst[name] = 0.0
+        for seed in (0, 1, 2):
+            world, planner, log = drive(THREE, 45.0, seed=seed, leader_pauses=list(pauses),
+                                        sets=["intersection.pause_s=0.5", *sets])
+            turned = planner.crossing.turns == ["LEFT", "RIGHT", "STRAIGHT"]
+            worst[name] = max(worst[name], max(abs(entry[4]) for entry in log) if turned else math.inf)
+            assert not world.collided
+    assert worst["from now"] > 0.1, worst  # the case: wide by 10 cm or more, or a turn lost
+    assert worst["predicted"] < 0.06, worst
+
+
+def test_a_leader_out_of_view_round_a_right_is_caught_up_on_its_reckoned_gap():
+    # The leader, through its line first, turns right and leaves the view while the follower stands at the line;
+    # its trail's last fix is then no longer ahead of the turning follower, and the follower crossed at
+    # speed.turn_mps, falling behind the band (realistic suite, regress_4way_adam seed 13: 7 % of the episode
+    # above the band in RIGHTs with the leader out of view). leader.reckon_out_of_view takes its gap on from
+    # the last one measured, less what we drove since, the leader at cruise speed at least: catch-up speed.
+    pieces = [("straight", 0.9), ("intersection", "RIGHT"), ("straight", 1.5)]
+    road = road_of(pieces)
+    s_in, _, _ = road.intersections[0]
+    fastest = {}
+    for name, sets in (("reckoned", []), ("not", ["leader.reckon_out_of_view=false"])):
+        blind = {}
+
+        def hook(i, world, planner):
+            if "from" not in blind and world.s_leader > s_in + 0.15:
+                blind["from"] = i
+            world.fov = 0.0 if "from" in blind and i < blind["from"] + 120 else math.radians(80)
+
+        world, planner, log = drive(pieces, 16.0, hook=hook, leader_pauses=[(road.stop_lines[0], 1.0)],
+                                    sets=["intersection.pause_s=0.5", *sets])
+        assert planner.crossing.turns == ["RIGHT"] and not world.collided
+        blind_right = [entry[3] for i, entry in enumerate(log)
+                       if entry[0] == "TURNING_RIGHT" and blind["from"] <= i < blind["from"] + 120]
+        fastest[name] = max(blind_right)
+    p = planner_params.load()
+    assert fastest["not"] <= p.speed.turn_mps + 1e-9, fastest  # the case
+    assert fastest["reckoned"] >= p.speed.catch_up_mps.RIGHT - 0.01, fastest

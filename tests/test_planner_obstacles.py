@@ -136,12 +136,15 @@ def test_an_obstacle_inside_the_intersection_stops_the_turn_and_it_resumes_the_s
     rig.stop_at = rig.p.odom.distance + 0.5
     rig.until((sm.WAITING_AT_STOP_LINE, sm.EV_AT_STOP_LINE_LEFT, sm.TURNING_LEFT))
     rig.leader_at = None  # the leader gone round the corner: no other reason to stop
+    rig.p.trail.points.clear()  # and its trail with it: the corridor is our own arc (the trail's: other tests)
     frames(rig, 1)
-    # On the arc we are turning along (the corridor bends with our curvature), 0.3 m ahead.
+    # On the arc we are turning along (the corridor bends with our curvature, which grows as the turn
+    # begins: the sighting is put on it each frame), 0.3 m ahead.
     watch = rig.p.obstacles.watches[0]  # the duckie check
-    on_path = path_offset(0.3 + watch.camera_forward_m, watch.curvature)
-    assert on_path is not None and on_path > 0.02, "turning left"
-    frames(rig, 4, sighting(0.3, on_path))
+    for _ in range(4):
+        on_path = path_offset(0.3 + watch.camera_forward_m, watch.curvature)
+        assert on_path is not None and on_path > 0.02, "turning left"
+        frames(rig, 1, sighting(0.3, on_path))
     assert (rig.p.fsm.state, rig.p.fsm.reason) == (sm.STOPPED, sm.OBSTACLE_AHEAD)
     frames(rig, round(1.2 * rig.params.obstacles.clear_s / DT))
     assert (sm.STOPPED, sm.EV_RESUME_LEFT, sm.TURNING_LEFT) in rig.history

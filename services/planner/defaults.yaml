@@ -33,9 +33,13 @@ speed:
   # ... unless the leader is farther than the band (seen, or its last fix along its trail): it drove on
   # while we stood at our line (intersection.pause_s). At 0.20 the follower crossed 0.2-0.3 m behind the
   # band and caught up only on the road beyond (realistic suite: 15 % of the time above the band, all of
-  # it in or just after intersections). A tight RIGHT (0.175 m radius) is not hurried: pure pursuit
-  # swings wide of it at speed (the robot's lags).
-  catch_up_mps: {LEFT: 0.30, RIGHT: 0.22, STRAIGHT: 0.40}
+  # it in or just after intersections). Pure pursuit swung wide of a tight RIGHT (0.175 m radius) at
+  # speed with the robot's lags (0.30: 4way seed 13 took a wrong turn), so it was held to 0.22 (LEFT 0.30)
+  # until the path was pursued from the predicted pose (intersection.pursue_predicted): then 0.35 / 0.40.
+  # Five of the realistic suite's worst episodes: 4way s13 48 -> 54 % in band, ETH_large_intersect s13
+  # 62 -> 71 %, udem1 s13 68.5 -> 74 %, regress_4way_adam s13 57 %, robotarium2 s11 69 -> 68 %, every
+  # turn agreed, no collision (runs/cruise1, with leader.reckon_out_of_view's cruise speed).
+  catch_up_mps: {LEFT: 0.40, RIGHT: 0.35, STRAIGHT: 0.40}
   accel_mps2: 1.0             # rate limits on the forward command (stops are immediate)
   decel_mps2: 2.0
 
@@ -93,8 +97,10 @@ leader:
   # Out of view in a manoeuvre, for speed.catch_up_mps (core.py _catching_up): a leader last seen moving
   # (standing_mps or more) is taken on at cruise_mps at least, not at its speed at the last fix (it is seen
   # last as it pulls away from its line, still slow); where its trail does not reach ahead of us (we are
-  # turning off it), its gap is the last one measured less what we drove since.
-  reckon_out_of_view: false
+  # turning off it), its gap is the last one measured less what we drove since. In regress_4way_adam seed 13
+  # (realistic suite) the follower crossed most of its RIGHTs at turn_mps with the leader out of view, the
+  # trail's last fix no longer ahead of it: 57 -> 64 % in band (runs/reckon1), every turn agreed.
+  reckon_out_of_view: true
   standing_hold_s: 3.0
 
 lane:
@@ -139,7 +145,7 @@ intersection:
   # (robot.delay_s ahead, as the trail's pursuit is), not from where we are: with the robot's dead time in
   # the loop the follower swung wide of a tight RIGHT at speed (tests/planner_scenario.py: 3-7 cm off,
   # 2-4 cm predicted; at 0.30 m/s one of three RIGHTs was lost without it).
-  pursue_predicted: false
+  pursue_predicted: true
   # At the line (WAITING_AT_STOP_LINE): stand pause_s at rest, from when our speed (odometry's model of it) is
   # below rest_mps (Duckietown's traffic code: "full stop at the stop line is mandatory", no duration given;
   # 0 keeps the published benchmark figures, made without a stop), and with nothing queued wait up to wait_s
