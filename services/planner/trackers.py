@@ -218,7 +218,11 @@ class TrackerPolicy:
             if name in users:
                 measurements += [(t.stamp, name, t) for t in rec.pending]
             rec.pending.clear()  # measurements of trackers not in use are dropped, not saved for later
-        measurements.sort(key=lambda m: m[0])
+        # In time order, and by tracker name within a frame, not in the order the trackers first spoke in: that
+        # order changes the filter's last bits, which a replay cannot know, and the trail's pure pursuit (the
+        # first point beyond its look-ahead) can turn on them: robotarium1 s12 replayed with DOLO's measurements
+        # first gave the live commands, with ArUco's first a different one from frame 506 on.
+        measurements.sort(key=lambda m: (m[0], m[1]))
         contrib = []
         for stamp, name, t in measurements:
             self._predict_to(stamp)
