@@ -4,7 +4,8 @@ Lockstep on ETH_small_intersect. The test reads GroundTruth on the bus (the plan
 the follower leaves an intersection with the leader's turn and never collides. Then the trackers
 are swapped under it: ArUco killed (the planner goes on with DOLO, the follower's true speed never
 drops to zero), ArUco back and DOLO killed (it goes on with ArUco), DOLO back (it rejoins and takes
-over when ArUco goes again); last, with no tracker left, it stops. No process crashes on the way.
+over when ArUco goes again); last, with no tracker left, it stops. No process crashes on the way, and
+every intersection the follower leaves on the way it leaves with the leader's turn.
 """
 
 from __future__ import annotations
@@ -179,5 +180,7 @@ def test_follows_through_an_intersection_and_survives_tracker_swaps(router):
         assert w.state.reason == "inputs_stale", w.state.reason
         w.until("the follower stands still", lambda: w.truth.follower_speed_mps < 0.01, 10.0)
         assert not w.collided
+        # Every intersection the follower left through all the swaps, it left with the leader's turn.
+        assert w.follower_turns == w.leader_turns[:len(w.follower_turns)], (w.follower_turns, w.leader_turns)
         for name, proc in procs.items():
             assert proc.alive(), f"{name} died:\n{proc.output()[-3000:]}"
