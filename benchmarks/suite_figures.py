@@ -26,6 +26,8 @@ import statistics
 import sys
 from pathlib import Path
 
+from tools.eval.metrics import suite_metrics
+
 TILE_KINDS = ("curve", "straight", "intersection")
 
 
@@ -44,25 +46,21 @@ def lockstep(episodes: list[dict]) -> list[dict]:
 
 
 def headline(episodes: list[dict]) -> dict:
-    """Turns, tiles, safety, gap and lane-line figures over ``episodes`` (as the module docstring defines)."""
-    routes = [e["route"] for e in episodes]
+    """The eval's own suite summary (tools/eval/metrics.py suite_metrics: turns, tiles, guesses, collisions,
+    off-road) over ``episodes``, with the shares of the time computed here from the episodes unrounded (the
+    summary's means are rounded, and rounded again for print they can differ by a tenth) and the share in
+    band weighted by each episode's sim time beside its mean."""
     following = [e["following"] for e in episodes]
     times = [e["sim_time_s"] for e in episodes]
     driven = sum(e["lane"]["survival_s"] for e in episodes)
-    return {
-        "episodes": len(episodes),
-        "turns_agreed": sum(r["turns_agreed"] for r in routes),
-        "leader_turns": sum(len(r["leader_turns"]) for r in routes),
-        "same_tiles": sum(bool(r["same_tiles"]) for r in routes),
-        "guesses": sum(r.get("guesses") or 0 for r in routes),
-        "collisions": sum(e["safety"]["collisions"] for e in episodes),
-        "off_road": sum(e["safety"]["off_road"] for e in episodes),
-        "in_band": statistics.mean(f["in_band"] for f in following),
-        "in_band_time_weighted": sum(f["in_band"] * t for f, t in zip(following, times)) / sum(times),
-        "below_band": statistics.mean(f["below_band"] for f in following),
-        "above_band": statistics.mean(f["above_band"] for f in following),
-        "over_line": sum(e["lane"]["over_line_s"] for e in episodes) / driven if driven else 0.0,
-    }
+    return dict(
+        suite_metrics(episodes),
+        in_band=statistics.mean(f["in_band"] for f in following),
+        in_band_time_weighted=sum(f["in_band"] * t for f, t in zip(following, times)) / sum(times),
+        below_band=statistics.mean(f["below_band"] for f in following),
+        above_band=statistics.mean(f["above_band"] for f in following),
+        over_line=sum(e["lane"]["over_line_s"] for e in episodes) / driven if driven else 0.0,
+    )
 
 
 def weighted_median(pairs: list[tuple[float, float]]) -> float:
@@ -93,8 +91,8 @@ def lane_by_tile(episodes: list[dict]) -> dict[str, dict]:
 
 def _row(name: str, h: dict) -> str:
     return (f"{name:<18} {h['episodes']:>3} episodes | turns {h['turns_agreed']}/{h['leader_turns']} | same tiles "
-            f"{h['same_tiles']}/{h['episodes']} | guessed {h['guesses']} | collisions {h['collisions']} | off-road "
-            f"{h['off_road']} | in band {100 * h['in_band']:.1f} % ({100 * h['in_band_time_weighted']:.1f} % "
+            f"{h['same_tiles']}/{h['episodes']} | guessed {h['guesses'] or 0} | collisions {h['collisions']} | "
+            f"off-road {h['off_road']} | in band {100 * h['in_band']:.1f} % ({100 * h['in_band_time_weighted']:.1f} % "
             f"time-weighted; nearer {100 * h['below_band']:.1f}, farther {100 * h['above_band']:.1f}) | a wheel "
             f"over a line {100 * h['over_line']:.1f} %")
 
