@@ -83,14 +83,18 @@ class CommandLaw:
         return v, clamp(omega, -schema.MAX_OMEGA_RADPS, schema.MAX_OMEGA_RADPS)
 
     def _lane_guard(self, lane: schema.LaneEstimate, turning_radps: float) -> bool:
-        """A good lane estimate says we are leaving the lane (``trail.lane_guard_m``): the lane PID steers, not
-        the trail, until it is back within ``trail.lane_release_m``. No good estimate this frame: the trail (it
-        finishes a bend the leader went round out of view; held on, the PID had nothing to steer by and the
-        follower drove straight on out of a bend: robotarium2 seed 11). It takes over only while we turn no
-        faster than ``driving.straight_max_radps`` (``turning_radps``: our last yaw rate): in a bend the
-        trail steers; once guarding, its own correction may turn faster."""
+        """A good lane estimate (``trail.lane_guard_confidence``) says we are leaving the lane
+        (``trail.lane_guard_m``): the lane PID steers, not the trail, until it is back within
+        ``trail.lane_release_m``; once guarding, an estimate down to ``trail.lane_guard_hold_confidence`` keeps
+        it (confidence flickers across one threshold from frame to frame, and the trail and the PID took turns
+        at the wheel: udem1 seed 12). No estimate that good this frame: the trail (it finishes a bend the
+        leader went round out of view; held on, the PID had nothing to steer by and the follower drove straight
+        on out of a bend: robotarium2 seed 11). It takes over only while we turn no faster than
+        ``driving.straight_max_radps`` (``turning_radps``: our last yaw rate): in a bend the trail steers;
+        once guarding, its own correction may turn faster."""
         tp = self.p.trail
-        if self.lanes.confident(lane, tp.lane_guard_confidence):
+        least = tp.lane_guard_hold_confidence if self.lane_guarding else tp.lane_guard_confidence
+        if self.lanes.confident(lane, least):
             off = abs(self.lane_ctl.error(lane.lateral_offset_m, lane.heading_rad))
             engage = off >= tp.lane_guard_m and self.p.driving.straight(turning_radps)
             self.lane_guarding = engage or (self.lane_guarding and off > tp.lane_release_m)

@@ -220,7 +220,13 @@ trail:
   # line (realistic suite, robotarium2 and regress_4way_adam seed 11).
   lane_guard_m: 0.06
   lane_release_m: 0.03
-  lane_guard_confidence: 0.6
+  # Engaged by an estimate this confident, held by one down to lane_guard_hold_confidence. In the realistic
+  # suite at ed200f8 (frames turning <= straight_max_radps, look-ahead off >= lane_guard_m) estimates of
+  # 0.5-0.6 were as often right as those of 0.6 or more (curves: 346 off-lane the side they said, 265 near the
+  # centre, 11 the other side; >= 0.6: 397 / 147 / 10); at 0.6 the guard never took over on udem1 seed 12 from
+  # estimates of 0.51-0.58 that had us 5-10 cm right and 46-49 deg off, and the follower left the road.
+  lane_guard_confidence: 0.5
+  lane_guard_hold_confidence: 0.4
   # ... while we drive straight only (driving.straight_max_radps): in a bend (the trail round it) the lane's
   # direction turns under us and the straight look-ahead error misreads it. With estimates on sharp bends
   # (lane fit.retry_starts) the guard steered left in a right bend and off the road (ETH_small_intersect s12).

@@ -198,6 +198,7 @@ class Trail(_Group):
     lane_guard_m: float
     lane_release_m: float
     lane_guard_confidence: float
+    lane_guard_hold_confidence: float
 
 
 class Obstacles(_Group):
