@@ -255,22 +255,22 @@ def test_the_lane_guard_takes_over_on_straight_road_only():
     assert law._lane_guard(off_lane, turning_radps=0.9)  # ... and keeps steering while it corrects
 
 
-def test_the_lane_guard_engages_on_a_fair_estimate_and_holds_through_its_confidence_flicker():
+def test_the_lane_guard_holds_through_its_estimates_confidence_flicker():
     # udem1 seed 12 (realistic suite): coming out of a left bend the follower, turned 40-49 deg right of the lane
-    # and 5-10 cm right of its centre, had estimates saying so at confidence 0.51-0.72 from frame to frame. At
-    # 0.6 to engage and to hold, the guard never took over, or took over for one frame in two; the trail
+    # and 5-12 cm right of its centre, had estimates saying so at confidence 0.53-0.72 from frame to frame. Held
+    # only by estimates as good as those that engage it (0.6), the guard steered one frame in two; the trail
     # steered the rest and the follower left the road.
     p = planner()
     law = p.law
     tp = p.p.trail
 
     def off_lane(confidence):
-        return schema.LaneEstimate(seq=0, stamp=0.0, valid=True, lateral_offset_m=-0.064,
-                                   heading_rad=math.radians(-48), confidence=confidence)
+        return schema.LaneEstimate(seq=0, stamp=0.0, valid=True, lateral_offset_m=-0.118,
+                                   heading_rad=math.radians(-38), confidence=confidence)
 
-    assert tp.lane_guard_hold_confidence < 0.45 < tp.lane_guard_confidence <= 0.53
-    assert not law._lane_guard(off_lane(0.45), turning_radps=0.3)  # too weak to take over ...
-    assert law._lane_guard(off_lane(0.53), turning_radps=0.3)  # ... this one is enough
-    for confidence in (0.59, 0.45, 0.72, 0.46):
+    assert tp.lane_guard_hold_confidence <= 0.45 < 0.59 < tp.lane_guard_confidence <= 0.72
+    assert not law._lane_guard(off_lane(0.59), turning_radps=0.3)  # too weak to take over ...
+    assert law._lane_guard(off_lane(0.72), turning_radps=0.3)  # ... this one takes over
+    for confidence in (0.59, 0.45, 0.63, 0.53):
         assert law._lane_guard(off_lane(confidence), turning_radps=2.5), confidence  # held while it corrects
     assert not law._lane_guard(off_lane(tp.lane_guard_hold_confidence - 0.05), turning_radps=2.5)  # weaker: let go

@@ -220,12 +220,14 @@ trail:
   # line (realistic suite, robotarium2 and regress_4way_adam seed 11).
   lane_guard_m: 0.06
   lane_release_m: 0.03
-  # Engaged by an estimate this confident, held by one down to lane_guard_hold_confidence. In the realistic
-  # suite at ed200f8 (frames turning <= straight_max_radps, look-ahead off >= lane_guard_m) estimates of
-  # 0.5-0.6 were as often right as those of 0.6 or more (curves: 346 off-lane the side they said, 265 near the
-  # centre, 11 the other side; >= 0.6: 397 / 147 / 10); at 0.6 the guard never took over on udem1 seed 12 from
-  # estimates of 0.51-0.58 that had us 5-10 cm right and 46-49 deg off, and the follower left the road.
-  lane_guard_confidence: 0.5
+  # Engaged by an estimate this confident, held by one down to lane_guard_hold_confidence: confidence flickers
+  # across one threshold from frame to frame (udem1 seed 12: 0.72, 0.59, 0.63, 0.66, 0.70, 0.53), and at 0.6 to
+  # hold as well the trail and the PID took turns at the wheel and the follower left the road. Not 0.5 to
+  # engage: in the realistic suite at ed200f8 (frames turning <= straight_max_radps, the look-ahead off by
+  # lane_guard_m or more) curve estimates of 0.5-0.6 that said so had us near the centre 43 % of the time
+  # (265 of 622; >= 0.6: 27 %, 147 of 554), and on ETH_small_intersect seed 11 one such (3 cm left, 23 deg
+  # left, truth on the centre line) engaged the guard, which steered hard right and off the road.
+  lane_guard_confidence: 0.6
   lane_guard_hold_confidence: 0.4
   # ... while we drive straight only (driving.straight_max_radps): in a bend (the trail round it) the lane's
   # direction turns under us and the straight look-ahead error misreads it. With estimates on sharp bends
