@@ -13,7 +13,10 @@ the maps with intersections; and the lane service in the closed loop per tile ki
   episode's sim time;
 - **over a line**: seconds with a wheel over a lane line over seconds driven, all episodes together;
 - **lane**: frames matched to the sim's truth that had an estimate (a frame with none counts against), and
-  the heading error's median: the median of the episodes' medians, weighted by their frames with an estimate.
+  the heading error's median: the median of the episodes' medians, weighted by their frames with an estimate;
+- **out of band**: where the time out of band went, nearer or farther, by the planner's state as it answered
+  each frame (the mean over the episodes of their shares, so the rows add up to 100 % less the in-band mean;
+  episodes scored before the eval split it are left out of this part, and said so).
 
 A missing file or a folder with no episodes exits 2 with one line saying which.
 """
@@ -89,6 +92,19 @@ def lane_by_tile(episodes: list[dict]) -> dict[str, dict]:
     return out
 
 
+def out_of_band(episodes: list[dict]) -> tuple[list[tuple[str, str, float]], int]:
+    """(side, planner state, mean share of the time) over the episodes whose metrics split it, largest first,
+    and how many episodes did not."""
+    split = [e["following"]["out_of_band_by_state"] for e in episodes if e["following"].get("out_of_band_by_state")]
+    totals: dict[tuple[str, str], float] = {}
+    for by_state in split:
+        for side, shares in by_state.items():
+            for state, share in shares.items():
+                totals[(side, state)] = totals.get((side, state), 0.0) + share
+    rows = [(side, state, total / len(split)) for (side, state), total in totals.items()]
+    return sorted(rows, key=lambda r: (-r[2], r[0], r[1])), len(episodes) - len(split)
+
+
 def _row(name: str, h: dict) -> str:
     return (f"{name:<18} {h['episodes']:>3} episodes | turns {h['turns_agreed']}/{h['leader_turns']} | same tiles "
             f"{h['same_tiles']}/{h['episodes']} | guessed {h['guesses'] or 0} | collisions {h['collisions']} | "
@@ -123,6 +139,12 @@ def main(argv=None) -> int:
         heading = "-" if lane["heading_median_deg"] is None else f"{lane['heading_median_deg']:.1f} deg"
         print(f"lane on {kind} tiles: {100 * lane['with_estimate']:.1f} % of {lane['frames']} frames with an "
               f"estimate, heading error median {heading}")
+    rows, unsplit = out_of_band(episodes)
+    if rows:
+        note = f" ({unsplit} episodes scored without the split left out)" if unsplit else ""
+        print(f"out of band, by the planner's state{note}:")
+        for side, state, share in rows:
+            print(f"  {side:<7} {state:<26} {100 * share:5.2f} %")
     return 0
 
 

@@ -212,6 +212,27 @@ def test_gap_error_and_band_skip_the_warm_up():
     assert (m["below_band"], m["above_band"]) == (0.2, 0.2)  # 0.28 m nearer, 0.60 m farther
 
 
+def planner_state(wall_time: float, state: str) -> schema.PlannerState:
+    return schema.PlannerState(seq=0, stamp=0.0, wall_time=wall_time, state=state)
+
+
+def test_the_time_out_of_band_is_split_by_the_planners_state_as_it_answered_each_frame():
+    gaps = [5.0, 5.0, 5.0, 5.0, 0.45, 0.60, 0.62, 0.30, 0.70, 0.45]  # frames 4..9 scored
+    msgs = [truth(s, leader_distance_m=g) for s, g in enumerate(gaps)]
+    msgs += [command(s) for s in range(9)]  # frame 9: no command answered it
+    # FOLLOWING from the start; WAITING_AT_STOP_LINE published after frame 5's command, before frame 6's
+    msgs += [planner_state(WALL0 - 1.0, "FOLLOWING"), planner_state(WALL0 + 5 * DT + 0.1, "WAITING_AT_STOP_LINE")]
+    m = episode_metrics(build(msgs))["following"]
+    assert m["out_of_band_by_state"] == {
+        "nearer": {"WAITING_AT_STOP_LINE": round(1 / 6, 4)},  # frame 7
+        "farther": {"FOLLOWING": round(1 / 6, 4), "WAITING_AT_STOP_LINE": round(2 / 6, 4)},  # 5; 6 and 8
+    }
+    shares = [v for side in m["out_of_band_by_state"].values() for v in side.values()]
+    assert sum(shares) == pytest.approx(1 - m["in_band"], abs=1e-3)
+    late = [truth(s, leader_distance_m=0.7) for s in range(6)] + [command(s) for s in range(6)]
+    assert episode_metrics(build(late))["following"]["out_of_band_by_state"]["farther"] == {"(no command)": 1.0}
+
+
 def test_stops_are_counted_once_each_with_hysteresis():
     # The follower stops twice (a crawl flickering about 0.01 m/s is still the first stop); the leader once.
     follower = [0.2, 0.2, 0.2, 0.2, 0.2, 0.0, 0.012, 0.008, 0.03, 0.2, 0.2, 0.0, 0.0]

@@ -52,3 +52,14 @@ def test_cli_prints_the_splits_and_refuses_a_folder_with_no_episodes(tmp_path, c
     assert "in band 75.0 %" in out
     assert sf.main([str(tmp_path)]) == 2
     assert "no episodes" in capsys.readouterr().err
+
+
+def test_out_of_band_is_the_mean_share_per_side_and_state_over_the_episodes_that_split_it():
+    a, b, old = episode("a", 11, 0.7, 10.0), episode("b", 12, 0.9, 10.0), episode("c", 13, 0.5, 10.0)
+    a["following"]["out_of_band_by_state"] = {"nearer": {"FOLLOWING": 0.1},
+                                              "farther": {"GOING_STRAIGHT": 0.15, "WAITING_AT_STOP_LINE": 0.05}}
+    b["following"]["out_of_band_by_state"] = {"nearer": {}, "farther": {"GOING_STRAIGHT": 0.1}}
+    rows, unsplit = sf.out_of_band([a, b, old])
+    assert unsplit == 1
+    assert rows == [("farther", "GOING_STRAIGHT", pytest.approx(0.125)), ("nearer", "FOLLOWING", pytest.approx(0.05)),
+                    ("farther", "WAITING_AT_STOP_LINE", pytest.approx(0.025))]

@@ -345,6 +345,36 @@ def lost_flags(ep: Episode, fr: Frames) -> np.ndarray:
     return np.array([not found_any(ep, names, int(s)) for s in fr.seq], dtype=bool)
 
 
+NO_COMMAND = "(no command)"  # a truth frame no planner Command answered
+
+
+def planner_states(ep: Episode, fr: Frames) -> list[str]:
+    """Per truth frame: the planner's state as it answered that frame (the last PlannerState published before
+    the frame's Command), ``NO_COMMAND`` where none answered it or no state had been published yet."""
+    stamps = [s.wall_time for s in ep.states]
+    out = []
+    for seq in fr.seq:
+        cmd = ep.commands.get(int(seq))
+        k = bisect.bisect_right(stamps, cmd.wall_time) - 1 if cmd is not None else -1
+        out.append(ep.states[k].state if k >= 0 else NO_COMMAND)
+    return out
+
+
+def out_of_band_by_state(ep: Episode, fr: Frames, scored: np.ndarray, error: np.ndarray,
+                         config: MetricsConfig) -> dict[str, dict[str, float]]:
+    """Where the time out of band went: for "nearer" and "farther", the share of the scored frames spent there
+    in each planner state (the shares of both sides add up to 1 - in_band)."""
+    states = [s for s, keep in zip(planner_states(ep, fr), scored) if keep]
+    out: dict[str, dict[str, float]] = {}
+    for side, flags in (("nearer", error < -config.gap_band_m), ("farther", error > config.gap_band_m)):
+        counts: dict[str, int] = {}
+        for state, off in zip(states, flags):
+            if off:
+                counts[state] = counts.get(state, 0) + 1
+        out[side] = {state: _r(n / len(states)) for state, n in sorted(counts.items())}
+    return out
+
+
 def following_metrics(ep: Episode, fr: Frames, config: MetricsConfig) -> dict:
     """Gap and lost track after the warm-up. Gap error is the truth gap minus the target, frame-weighted
     (as summary.py's in-band share); lost time is dt-weighted."""
@@ -366,6 +396,7 @@ def following_metrics(ep: Episode, fr: Frames, config: MetricsConfig) -> dict:
         # Where the rest went: nearer than the band (a late stop) or farther (fallen behind)
         "below_band": _r((error < -config.gap_band_m).mean()) if error.size else None,
         "above_band": _r((error > config.gap_band_m).mean()) if error.size else None,
+        "out_of_band_by_state": out_of_band_by_state(ep, fr, scored, error, config) if error.size else None,
         # Stop-and-go: the follower's stops against the leader's (each comes to rest once per stop)
         "follower_stops": _stops(fr.speed[scored]),
         "leader_stops": _stops(fr.leader_speed[scored]),
