@@ -96,15 +96,26 @@ def test_a_lossless_publisher_blocks_where_a_latest_only_topic_would_drop(router
         assert [images.take().msg.seq for _ in range(images.pending())] == list(range(40))
 
 
+def _within(seconds: float, condition) -> bool:
+    """Whether ``condition()`` comes true within ``seconds`` (a token takes a moment through the router, longer
+    on a loaded machine: 0.5 s was not always enough beside an evaluation run)."""
+    deadline = time.monotonic() + seconds
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
 def test_liveliness_token_follows_the_node(router):
+    aruco = keys.tracker_alive_key(tracker="aruco")
     with bus.Node("watcher", router.args(), handle_signals=False) as watcher:
         seen = []
         watcher.watch_alive(keys.alive_key("tracker/*"), lambda key, alive: seen.append((key, alive)))
         with bus.Node("tracker/aruco", router.args(), handle_signals=False):
-            time.sleep(0.5)
-            assert watcher.alive(keys.alive_key("tracker/*")) == [keys.tracker_alive_key(tracker="aruco")]
-        time.sleep(0.5)
-    assert seen == [(keys.tracker_alive_key(tracker="aruco"), True), (keys.tracker_alive_key(tracker="aruco"), False)]
+            assert _within(5.0, lambda: watcher.alive(keys.alive_key("tracker/*")) == [aruco])
+        assert _within(5.0, lambda: len(seen) >= 2)
+    assert seen == [(aruco, True), (aruco, False)]
 
 
 def test_request_reply_and_bad_requests_get_an_error_reply(router):
