@@ -140,47 +140,6 @@ def test_appearance_breaks_a_tie_between_two_robots_at_the_predicted_place():
     assert decision.index == 1
 
 
-def turned(c: Candidate, yaw_deg: float) -> Candidate:
-    c.yaw_rad = math.radians(yaw_deg)
-    return c
-
-
-def test_a_robot_coming_the_other_way_past_the_leader_does_not_take_its_track():
-    # realistic, loop_dyn_duckiebots seed 12: in a right bend a robot coming the other way passed the leader
-    # 3 cm from it on the ground, turned +37 deg where the leader was -39 deg; the track took it, followed it
-    # as it came on, and the follower steered after it into the other lane and hit it.
-    assoc = LeaderAssociation()
-    seen_for_a_lock(assoc, [turned(robot(0.55, -0.38), -39)], 0.0)
-    for k in range(1, 20):
-        t = k / 30
-        leader = turned(robot(0.56, -0.37), -39)  # stopped in the bend
-        oncoming = turned(robot(0.55 - 0.3 * t, -0.381 + 0.2 * t), 37 + 60 * t)  # nearer the prediction at first
-        decision = assoc.update([oncoming, leader], t)
-        assert decision.index == 1 and decision.event == "", (k, decision)
-    without = LeaderAssociation(AssociationParams(yaw_gate_rad=math.pi, weight_yaw=0.0))  # heading not used
-    seen_for_a_lock(without, [turned(robot(0.55, -0.38), -39)], 0.0)
-    assert without.update([turned(robot(0.55, -0.381), 37), turned(robot(0.56, -0.37), -39)], 1 / 30).index == 0
-
-
-def test_a_lost_leader_is_not_found_again_in_a_robot_heading_elsewhere():
-    assoc = LeaderAssociation(AssociationParams(lost_after_s=0.3))
-    seen_for_a_lock(assoc, [turned(robot(0.5, -0.2), -30)], 0.0)
-    assert [assoc.update([], t).event for t in (0.2, 0.4)] == ["", "lost"]
-    # 0.5 s unseen: the gate has grown to 1.0 + 1.5 x 0.5 rad (our motion unknown: 4 rad/s, 3 rad)
-    facing = turned(robot(0.5, -0.2), -30 + 180)  # the same place and range, facing us
-    assert seen_for_a_lock(assoc, [facing], 0.5).index is None
-    again = seen_for_a_lock(assoc, [turned(robot(0.5, -0.2), -35)], 0.7)  # heading as it was: the leader again
-    assert (again.index, again.event, again.track_id) == (0, "acquired", 2)
-
-
-def test_a_heading_off_by_one_noisy_frame_costs_the_frame_not_the_track():
-    assoc = LeaderAssociation()
-    seen_for_a_lock(assoc, [turned(robot(0.5, 0.0), 0)], 0.0)
-    assert assoc.update([turned(robot(0.5, 0.0), 80)], 1 / 30).index is None  # beyond 1 rad: not it, this frame
-    decision = assoc.update([turned(robot(0.5, 0.0), 5)], 2 / 30)
-    assert (decision.index, decision.event, decision.track_id) == (0, "", 1)
-
-
 def test_association_parameters_reject_an_unknown_key():
     with pytest.raises(ValueError, match="association.gate"):
         AssociationParams.from_params({"gate": 0.2})

@@ -18,15 +18,9 @@ and crisper. So the tracker locks on to one and keeps to it:
   changes between frames, while the bearing swings with our own turning (which this
   camera-frame prediction cannot know); on loop_obstacles the tracker jumped to a parked
   robot 1.2 m away as the leader, at 0.6 m, left the view in the S-bend.
-- **Heading.** The candidate's heading (relative to ours, the detector's yaw) must be near the
-  track's last one, turned by our own turning when it is known; the gate grows at the rate a robot
-  turns. On loop_dyn_duckiebots a robot coming the other way passed the leader in a bend, 3 cm from
-  it on the ground and turned 76 deg from it; position, box and look could not tell them apart, the
-  track took the oncoming one, and the follower steered after it into the other lane and hit it.
 - **Box overlap** with the track's last box, and **appearance**: the Bhattacharyya
   coefficient of hue/saturation histograms of the box. Among the candidates inside
-  the gates the one with the least weighted cost of the four (position, heading, overlap,
-  appearance) is the leader.
+  the gate the one with the least weighted cost of the three is the leader.
 - **Score, two thresholds** (ByteTrack's rule): a track seen in the last frames may be continued
   by a weak detection (a leader cut by the image's side in a bend scores 0.5), but a lock, and a
   track found again after ``refind_after_s`` unseen, take a strong one (``strong_score``). On
@@ -61,7 +55,6 @@ import numpy as np
 
 from services.tracker.estimator import float_group
 from shared.ego_motion import CameraMotion
-from shared.geometry import wrap_angle
 
 
 @dataclass(frozen=True)
@@ -95,13 +88,6 @@ class AssociationParams:
     velocity_smoothing_ego: float = 0.1
     predict_max_s: float = 0.7
     max_speed_mps: float = 1.5  # a measured velocity above this is a mismatch, not motion: not learned
-    # Heading (the candidate's yaw against the track's, turned by our own turning when known): a gate of
-    # yaw_gate_rad, growing by yaw_rate_radps per second unseen (the robot's own turning) or by
-    # yaw_rate_unknown_radps when our motion is unknown (ours too), and a cost term.
-    yaw_gate_rad: float = 1.0
-    yaw_rate_radps: float = 1.5
-    yaw_rate_unknown_radps: float = 4.0
-    weight_yaw: float = 0.5  # ... cost: the heading difference over pi
 
     @classmethod
     def from_params(cls, group: Optional[dict]) -> "AssociationParams":
@@ -122,7 +108,6 @@ class Candidate:
     box: np.ndarray  # (4,) x0, y0, x1, y1 px
     histogram: Optional[np.ndarray] = None  # normalised to sum 1; None: appearance not used
     score: float = 1.0  # the detector's; 1: the caller has no score (every threshold passes)
-    yaw_rad: Optional[float] = None  # its heading relative to ours (left positive); None: heading not used
 
 
 @dataclass
@@ -138,7 +123,6 @@ class _Track:
     # Every frame since the last fix came with our motion: xy is that fix moved with us, the velocity is
     # over the ground, and the range gates compare with the prediction.
     compensated: bool = False
-    yaw: Optional[float] = None  # the last fix's heading relative to ours (turned with us while compensated)
 
     def predicted(self, stamp: float, horizon_s: float) -> np.ndarray:
         """Where it is now: the last fix carried on at its velocity (a compensated track for at most
@@ -148,8 +132,6 @@ class _Track:
 
     def move_with(self, motion: CameraMotion) -> None:
         self.xy, self.velocity = motion.point(self.xy), motion.vector(self.velocity)
-        if self.yaw is not None:
-            self.yaw = wrap_angle(self.yaw - motion.theta)  # we turned left: it points more to our right
 
     def reference(self, stamp: float, horizon_s: float) -> np.ndarray:
         """Where the range gates measure from: the prediction when our motion is compensated, else the last
@@ -251,7 +233,7 @@ class LeaderAssociation:
             chosen = candidates[index]
             self._tentative = _Track(0, np.asarray(chosen.ground_xy, float).copy(), np.zeros(2),
                                      np.asarray(chosen.box, float).copy(), chosen.histogram, stamp, first_seen=stamp,
-                                     compensated=self._motion_known, yaw=chosen.yaw_rad)
+                                     compensated=self._motion_known)
         return index
 
     def _follow(self, track: _Track, candidates: Sequence[Candidate], stamp: float,
@@ -265,12 +247,9 @@ class LeaderAssociation:
         best, best_cost = None, math.inf
         for i, c in enumerate(candidates):
             offset = float(np.linalg.norm(np.asarray(c.ground_xy) - predicted))
-            turned = self._yaw_difference(track, c)
-            if (offset > gate or c.score < min_score or not self._range_ok(track, c, stamp)
-                    or turned > self._yaw_gate(track, stamp)):
+            if offset > gate or c.score < min_score or not self._range_ok(track, c, stamp):
                 continue
-            cost = (p.weight_position * offset / gate + p.weight_yaw * turned / math.pi
-                    + p.weight_overlap * (1.0 - iou(track.box, c.box))
+            cost = (p.weight_position * offset / gate + p.weight_overlap * (1.0 - iou(track.box, c.box))
                     + p.weight_appearance * (1.0 - similarity(track.histogram, c.histogram)))
             if cost < best_cost:
                 best, best_cost = i, cost
@@ -283,14 +262,14 @@ class LeaderAssociation:
             # Our own motion is known: the lost robot is where its prediction says, within the gate, as a
             # track is (a robot across the road at the same range is not it), and the nearest one wins.
             predicted = dropped.predicted(stamp, p.predict_max_s)
-            offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - predicted)) if self._consistent(dropped, c, stamp)
+            offsets = [float(np.linalg.norm(np.asarray(c.ground_xy) - predicted)) if self._range_ok(dropped, c, stamp)
                        else np.inf for c in candidates]
             reach = self._gate(dropped, stamp)
         elif dropped is not None and stamp - dropped.seen_at <= p.memory_s:
             # Where it went in the image depends on our own turning, which we do not know; how far away it
             # is hardly does: the one at the lost track's range, if any is near enough.
             last = float(np.linalg.norm(dropped.xy))
-            offsets = [abs(float(np.linalg.norm(c.ground_xy)) - last) if self._consistent(dropped, c, stamp)
+            offsets = [abs(float(np.linalg.norm(c.ground_xy)) - last) if self._range_ok(dropped, c, stamp)
                        else np.inf for c in candidates]
             reach = np.inf
         else:
@@ -314,21 +293,6 @@ class LeaderAssociation:
         reference = track.reference(stamp, p.predict_max_s)
         return abs(float(np.linalg.norm(c.ground_xy)) - float(np.linalg.norm(reference))) <= allowed
 
-    def _consistent(self, track: _Track, c: Candidate, stamp: float) -> bool:
-        """At the track's range and heading, as far as either can have changed since it was seen."""
-        return self._range_ok(track, c, stamp) and self._yaw_difference(track, c) <= self._yaw_gate(track, stamp)
-
-    @staticmethod
-    def _yaw_difference(track: _Track, c: Candidate) -> float:
-        """|candidate's heading - track's| in radians; 0 when either is unknown (no evidence costs nothing)."""
-        if track.yaw is None or c.yaw_rad is None or not math.isfinite(c.yaw_rad):
-            return 0.0
-        return abs(wrap_angle(float(c.yaw_rad) - track.yaw))
-
-    def _yaw_gate(self, track: _Track, stamp: float) -> float:
-        p = self.params
-        return _grown(track, stamp, p.yaw_gate_rad, p.yaw_rate_unknown_radps, p.yaw_rate_radps)
-
     def _learn(self, track: _Track, c: Candidate, stamp: float) -> None:
         p = self.params
         xy = np.asarray(c.ground_xy, float)
@@ -340,8 +304,6 @@ class LeaderAssociation:
                 track.velocity = k * measured + (1 - k) * track.velocity
         track.xy, track.box, track.seen_at = xy.copy(), np.asarray(c.box, float).copy(), stamp
         track.compensated = self._motion_known
-        if c.yaw_rad is not None and math.isfinite(c.yaw_rad):
-            track.yaw = float(c.yaw_rad)
         if c.histogram is not None:
             # A slow blend: the robot's look changes with its pose and the light, but not from frame to frame.
             track.histogram = c.histogram if track.histogram is None else 0.8 * track.histogram + 0.2 * c.histogram

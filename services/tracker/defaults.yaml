@@ -115,16 +115,6 @@ dolo:
     velocity_smoothing_ego: 0.1  # the robot's velocity over the ground (our motion compensated) changes slowly
     predict_max_s: 0.7           # ... and is carried on for at most this long unseen
     max_speed_mps: 1.5
-    # Heading: the candidate's yaw may differ from the track's last (turned by our own turning when it is known)
-    # by yaw_gate_rad, growing by yaw_rate_radps per second unseen (the robot's turning; ours unknown:
-    # yaw_rate_unknown_radps), and costs weight_yaw x difference / pi. A robot coming the other way passed the
-    # leader in a bend 3 cm from it on the ground, turned 76 deg from it, and took the track (realistic,
-    # loop_dyn_duckiebots seeds 11 and 12: the follower steered after it into the other lane and hit it).
-    # DOLO's yaw error is 9.6 deg median, p90 about 40 deg side on.
-    yaw_gate_rad: 1.0
-    yaw_rate_radps: 1.5
-    yaw_rate_unknown_radps: 4.0
-    weight_yaw: 0.5
   # Stated 1-sigma uncertainty (Target.*_sigma_*, estimator.Uncertainty), each divided by
   # sqrt(score): the shipped model's distance error is 1.6 cm median within 1 m and grows
   # with range, its yaw 9.6 deg.

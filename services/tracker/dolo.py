@@ -117,7 +117,7 @@ class DoloEstimator:
                   if d.class_name == self.leader_class and d.score >= self.leader_min_score]
         candidates = [Candidate(self._ground(detections[i]), np.asarray(detections[i].box, float),
                                 hue_saturation_histogram(bgr, np.asarray(detections[i].box), self.histogram_bins),
-                                score=float(detections[i].score), yaw_rad=float(detections[i].yaw_rad))
+                                score=float(detections[i].score))
                       for i in robots]
         decision = self.association.update(candidates, stamp, motion)
         leader = robots[decision.index] if decision.index is not None else None
