@@ -197,6 +197,34 @@ def test_a_lane_centre_left_before_a_bend_does_not_steer_the_approach_after_it()
     assert _approach_after_a_bend() == pytest.approx(lane_only, abs=1e-9)
 
 
+def _false_stop_line_in_a_curve(*sets: str) -> tuple[str, float]:
+    """(state, yaw rate) 40 deg into a right curve, on its lane, when a red blob ahead reads as a stop line."""
+    p = planner("trail.enabled=false", *sets)
+    for seq in range(40):  # straight road along +x: the grid and a lane-centre point on it
+        p.step(_lane(seq, 0.0, 0.0), _target(seq, 0.45))
+    x, y = p.odom.pose.x, p.odom.pose.y
+    p.odom.pose = Pose(x + 0.15, y - 0.05, math.radians(-40))  # into the curve: the nearest grid road is +x
+    cmd = None
+    for seq in range(40, 46):  # on the curve's lane centre, along its tangent; the blob 0.5 m ahead
+        lane = schema.LaneEstimate(seq=seq, stamp=seq / 30.0, valid=True, confidence=0.9, lateral_offset_m=0.0,
+                                   heading_rad=0.0, curvature_per_m=-2.5, curvature_ahead_per_m=-2.5,
+                                   stop_line_distance_m=0.5 - 0.005 * (seq - 40))
+        cmd, _ = p.step(lane, _target(seq, 0.45, yaw=-0.5))
+    return p.fsm.state, cmd.angular_radps
+
+
+def test_a_false_stop_line_in_a_curve_does_not_steer_the_approach_along_the_grid():
+    # loop_obstacles seed 11 (realistic suite; the map has no intersection): a red blob in a curve made a
+    # stop line; steering along the grid road (40 deg left of the curve's lane) took the follower across
+    # into the other lane. In a curve the lane steers, as it would without the grid.
+    state, omega = _false_stop_line_in_a_curve()
+    _, lane_only = _false_stop_line_in_a_curve("road.approach_on_grid=false")
+    assert state == sm.APPROACHING_INTERSECTION
+    assert lane_only < 0.0 and omega == pytest.approx(lane_only, abs=1e-9)  # on round the right curve
+    _, on_grid = _false_stop_line_in_a_curve("road.approach_max_curvature_per_m=100")
+    assert on_grid > 0.5  # the grid's road: a hard left
+
+
 def _path_lead_in(*sets: str) -> float:
     """The direction the intersection path starts in, after a 0.2 rad heading drift just before the line."""
     # No leader crossing to go by: our own estimate only.

@@ -147,8 +147,11 @@ class CommandLaw:
 
     def _approach_lane(self, pose: Pose, lane: schema.LaneEstimate) -> Optional[tuple[float, float]]:
         """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
-        if not self.p.road.approach_on_grid:
+        road_p = self.p.road
+        if not road_p.approach_on_grid:
             return None
+        if self.lanes.confident(lane) and abs(lane.curvature_per_m) > road_p.approach_max_curvature_per_m:
+            return None  # in a curve: the grid's road is not this one (the lane or the trail steers)
         road, offset = self.lanes.grid_lane(pose, self.odom.distance, lane)
         return None if offset is None else (offset, wrap_angle(pose.theta - road))
 
