@@ -198,31 +198,41 @@ def test_a_lane_centre_left_before_a_bend_does_not_steer_the_approach_after_it()
 
 
 def _false_stop_line_in_a_curve(*sets: str) -> tuple[str, float]:
-    """(state, yaw rate) 40 deg into a right curve, on its lane, when a red blob ahead reads as a stop line."""
+    """(state, yaw rate) in a tight right curve, on its lane, when a red blob ahead reads as a stop line; the
+    curve's estimates weak (0.45), as they were."""
     p = planner("trail.enabled=false", *sets)
     for seq in range(40):  # straight road along +x: the grid and a lane-centre point on it
         p.step(_lane(seq, 0.0, 0.0), _target(seq, 0.45))
     x, y = p.odom.pose.x, p.odom.pose.y
-    p.odom.pose = Pose(x + 0.15, y - 0.05, math.radians(-40))  # into the curve: the nearest grid road is +x
+    p.odom.pose = Pose(x + 0.15, y - 0.05, math.radians(-25))  # into the curve: the nearest grid road is +x
     cmd = None
-    for seq in range(40, 46):  # on the curve's lane centre, along its tangent; the blob 0.5 m ahead
-        lane = schema.LaneEstimate(seq=seq, stamp=seq / 30.0, valid=True, confidence=0.9, lateral_offset_m=0.0,
-                                   heading_rad=0.0, curvature_per_m=-2.5, curvature_ahead_per_m=-2.5,
-                                   stop_line_distance_m=0.5 - 0.005 * (seq - 40))
-        cmd, _ = p.step(lane, _target(seq, 0.45, yaw=-0.5))
+    for seq in range(40, 52):  # on the curve's lane centre, along its tangent; from seq 44 the blob 0.5 m ahead
+        lane = schema.LaneEstimate(seq=seq, stamp=seq / 30.0, valid=True, confidence=0.45, lateral_offset_m=0.0,
+                                   heading_rad=0.0, curvature_per_m=-5.5, curvature_ahead_per_m=-5.5,
+                                   stop_line_distance_m=0.5 - 0.005 * (seq - 44) if seq >= 44 else None)
+        cmd, _ = p.step(lane, _target(seq, 0.6))  # the leader on ahead, out of the band: we drive
     return p.fsm.state, cmd.angular_radps
 
 
 def test_a_false_stop_line_in_a_curve_does_not_steer_the_approach_along_the_grid():
-    # loop_obstacles seed 11 (realistic suite; the map has no intersection): a red blob in a curve made a
-    # stop line; steering along the grid road (40 deg left of the curve's lane) took the follower across
-    # into the other lane. In a curve the lane steers, as it would without the grid.
+    # loop_obstacles seed 11 (realistic suite; the map has no intersection): a red blob in a right curve made a
+    # stop line; steering along the grid road (left of the curve's lane) took the follower across
+    # into the other lane. Entered in a bend, the approach steers as it would without the grid.
     state, omega = _false_stop_line_in_a_curve()
     _, lane_only = _false_stop_line_in_a_curve("road.approach_on_grid=false")
     assert state == sm.APPROACHING_INTERSECTION
-    assert lane_only < 0.0 and omega == pytest.approx(lane_only, abs=1e-9)  # on round the right curve
-    _, on_grid = _false_stop_line_in_a_curve("road.approach_max_curvature_per_m=100")
+    assert lane_only < -0.5 and omega == pytest.approx(lane_only, abs=1e-9)  # on round the right curve
+    _, on_grid = _false_stop_line_in_a_curve("driving.straight_max_radps=100")  # every approach on the grid
     assert on_grid > 0.5  # the grid's road: a hard left
+
+
+def test_an_approach_entered_straight_keeps_to_the_grid_through_its_own_corrections():
+    p = planner("trail.enabled=false")
+    _approaching(p, 0.45)
+    assert p.law.approach_on_grid
+    assert p.law._approach_lane(p.odom.pose, _lane(46, 0.0, 0.0), turning_radps=2.0) is not None
+    p.law.command(sm.FOLLOWING, _lane(47, 0.0, 0.0), 1 / 30, p.odom.pose, None, None, 0.0)
+    assert not p.law.approach_on_grid  # out of the approach: the next one decides again
 
 
 def _path_lead_in(*sets: str) -> float:

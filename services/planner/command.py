@@ -35,6 +35,7 @@ class CommandLaw:
         self.gap_ctl = GapController(p.gap.target_m, p.gap.band_m, p.gap.kp, p.speed.max_mps, p.gap.rate_gain)
         self.speed = RateLimiter(p.speed.accel_mps2, p.speed.decel_mps2)
         self.lane_guarding = False  # the lane PID steers instead of the trail (_lane_guard)
+        self.approach_on_grid = False  # this approach steers along the grid (_approach_lane): we drove straight
 
     def command(self, state: str, lane: schema.LaneEstimate, dt: float, pose: Pose, leader: Optional[Leader],
                 path: Optional[PurePursuit], last_omega: float, searching: bool = False,
@@ -61,7 +62,9 @@ class CommandLaw:
             omega_max = self.p.lane.omega_max
             at = self.odom.predict(self.p.robot.delay_s) if self.p.intersection.pursue_predicted else pose
             return v, clamp(v * path.curvature(at), -omega_max, omega_max)
-        virtual = self._approach_lane(pose, lane) if state == sm.APPROACHING_INTERSECTION else None
+        virtual = self._approach_lane(pose, lane, last_omega) if state == sm.APPROACHING_INTERSECTION else None
+        if state != sm.APPROACHING_INTERSECTION:
+            self.approach_on_grid = False
         guarded = self._lane_guard(lane, last_omega)
         kappa = self._trail_curvature() if self.p.trail.enabled and virtual is None and not guarded else None
         if virtual is not None:
@@ -145,13 +148,22 @@ class CommandLaw:
             v_target = min(v_target, sp.turn_mps if catch_up is None else sp.catch_up_mps.of(catch_up))
         return v_target
 
-    def _approach_lane(self, pose: Pose, lane: schema.LaneEstimate) -> Optional[tuple[float, float]]:
-        """(lateral offset, heading error) against the grid road and the last good lane centre, or None."""
-        road_p = self.p.road
-        if not road_p.approach_on_grid:
+    def _approach_lane(self, pose: Pose, lane: schema.LaneEstimate,
+                       turning_radps: float) -> Optional[tuple[float, float]]:
+        """(lateral offset, heading error) against the grid road and the last good lane centre, or None.
+
+        Only from when we drive straight (``driving.straight_max_radps``; ``turning_radps``: our last yaw rate),
+        and then for the rest of the approach, whatever its own corrections turn: a stop line ends a straight,
+        and along the grid in a bend is across the road. On loop_obstacles (no intersection at all) a red
+        blob in a right curve, seen 5 frames 0.57 m ahead, made a stop line; steered along the grid until it
+        was forgotten, the follower turned hard left into the other lane and stopped for good behind a parked
+        robot (realistic, seed 11: 54 % in band). The curve's lane estimates there were too weak (0.3-0.55) to
+        say it was a curve."""
+        if not self.p.road.approach_on_grid:
             return None
-        if self.lanes.confident(lane) and abs(lane.curvature_per_m) > road_p.approach_max_curvature_per_m:
-            return None  # in a curve: the grid's road is not this one (the lane or the trail steers)
+        self.approach_on_grid = self.approach_on_grid or self.p.driving.straight(turning_radps)
+        if not self.approach_on_grid:
+            return None  # in a bend: the trail or the lane steers
         road, offset = self.lanes.grid_lane(pose, self.odom.distance, lane)
         return None if offset is None else (offset, wrap_angle(pose.theta - road))
 

@@ -173,13 +173,9 @@ road:
                               # ... while we drive straight (driving: bends are not along the grid) ...
   min_stop_line_m: 0.35       # ... and no stop line this close (a cross street's lines skew the estimate)
   memory_m: 0.5               # the lane centre from an estimate this recent places the path's entry
-  approach_on_grid: true      # APPROACHING_INTERSECTION steers on that lane centre along the grid road ...
-  # ... but not while a good lane estimate (min_confidence) says the road here bends tighter than this (a
-  # radius under 1 m): a stop line ends a straight, and along the grid in a curve is across the road. On
-  # loop_obstacles (no intersection at all) a red blob in a curve, seen 5 frames at 0.57 m, made a stop line;
-  # steered along the grid for the 0.12 m until it was forgotten, the follower crossed into the other lane
-  # (realistic, seed 11: 54 % in band, stopped for good behind a parked robot).
-  approach_max_curvature_per_m: 1.0
+  approach_on_grid: true      # APPROACHING_INTERSECTION steers on that lane centre along the grid road, from
+                              # when we drive straight (driving.straight_max_radps) to the line: entered in a bend
+                              # (a false stop line in a curve, loop_obstacles s11), the trail or the lane steers
 
 manoeuvre:
   turn_deg: 40.0              # leader heading change past the line that means LEFT/RIGHT

@@ -153,7 +153,6 @@ class Road(_Group):
     min_stop_line_m: float
     memory_m: float
     approach_on_grid: bool
-    approach_max_curvature_per_m: float
 
 
 class Manoeuvre(_Group):
