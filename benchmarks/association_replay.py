@@ -137,12 +137,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     print("|---|" + "---|" * len(ways))
     for folder in args.episodes:
         try:
-            episode = episode_mod.load(folder)
+            episode = episode_mod.load_with_sightings(folder, args.tracker)
         except (OSError, ValueError) as err:
             print(f"error: {folder}: {err}", file=sys.stderr)
-            return 2
-        if not episode.sightings.get(args.tracker):
-            print(f"error: {folder}: no {args.tracker} detections recorded (tracker.objects)", file=sys.stderr)
             return 2
         cells = []
         for way in ways:

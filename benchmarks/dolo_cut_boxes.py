@@ -87,12 +87,9 @@ def main(argv: Optional[list[str]] = None) -> int:
     rows: list[LeaderError] = []
     for folder in args.episodes:
         try:
-            episode = episode_mod.load(folder)
+            episode = episode_mod.load_with_sightings(folder, "dolo")
         except (OSError, ValueError) as err:
             print(f"error: {folder}: {err}", file=sys.stderr)
-            return 2
-        if not episode.sightings.get("dolo"):
-            print(f"error: {folder}: no dolo detections recorded (tracker.objects)", file=sys.stderr)
             return 2
         rows += leader_errors(episode, args.edge_px)
     print(f"{len(args.episodes)} episodes, {len(rows)} DOLO detections of the leader")

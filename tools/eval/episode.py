@@ -148,3 +148,11 @@ def load(folder: str | Path) -> Episode:
     if (folder / SPEC).exists():
         episode.spec = json.loads((folder / SPEC).read_text())
     return episode
+
+
+def load_with_sightings(folder: str | Path, tracker: str) -> Episode:
+    """``load``, for tools that replay a detector's sightings: a ValueError when it recorded none."""
+    episode = load(folder)
+    if not episode.sightings.get(tracker):
+        raise ValueError(f"no {tracker} detections recorded (tracker.objects)")
+    return episode
