@@ -162,6 +162,8 @@ def cause(rig: Rig, event: str) -> None:
         rig.place_leader(0.45, 0.2)
     elif event == sm.EV_STOP_LINE_NEAR:
         rig.stop_at = rig.p.odom.distance + 0.5
+    elif event == sm.EV_STOP_LINE_FORGOTTEN:
+        rig.stop_at = None  # the line 0.5 m ahead is seen no more: something red, not paint
     elif event in sm.AT_STOP_LINE.values():
         action = {v: k for k, v in sm.AT_STOP_LINE.items()}[event]
         assert rig.p.queue.items() == [], "the approach must not have queued anything by itself"

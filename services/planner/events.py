@@ -67,6 +67,10 @@ def evaluate(s: Snapshot, p: PlannerParams) -> set[str]:
         events.add(sm.EV_ALL_CLEAR)
     if s.stop_line_m is not None and s.stop_line_m <= p.intersection.approach_m:
         events.add(sm.EV_STOP_LINE_NEAR)
+    if s.state == sm.APPROACHING_INTERSECTION and s.stop_line_m is None:
+        # The countdown forgets a line only when it turned out false (stop_line.py); approaching nothing,
+        # the approach's steering along the grid went on for good (loop_obstacles s11: 9 s, then off the road).
+        events.add(sm.EV_STOP_LINE_FORGOTTEN)
     if reached_stop_line(s.state, s.stop_line_m, p):
         events.add(sm.EV_REACHED_STOP_LINE)
     if s.state == sm.WAITING_AT_STOP_LINE and s.line_action is not None:

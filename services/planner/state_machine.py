@@ -57,6 +57,7 @@ EV_RESUME_RIGHT = "resume_right"
 EV_RESUME_STRAIGHT = "resume_straight"
 EV_ALL_CLEAR = "all_clear"  # no reason to be stopped any more
 EV_STOP_LINE_NEAR = "stop_line_near"
+EV_STOP_LINE_FORGOTTEN = "stop_line_forgotten"  # approaching, and the line turned out false (not seen again)
 EV_LEADER_SEEN = "leader_seen"
 EV_LEADER_UNSEEN = "leader_unseen"  # not seen for a short grace time (not yet "lost")
 
@@ -76,6 +77,7 @@ EVENT_PRIORITY = (
     EV_RESUME_STRAIGHT,
     EV_ALL_CLEAR,
     EV_STOP_LINE_NEAR,
+    EV_STOP_LINE_FORGOTTEN,
     EV_LEADER_SEEN,
     EV_LEADER_UNSEEN,
 )
@@ -136,6 +138,9 @@ TABLE: tuple[Transition, ...] = (
     Transition((STOPPED,), EV_ALL_CLEAR, MOVING_IN_LANE, "every stop reason has cleared"),
     Transition((MOVING_IN_LANE, FOLLOWING), EV_STOP_LINE_NEAR, APPROACHING_INTERSECTION,
                "a stop line within the approach distance"),
+    Transition((APPROACHING_INTERSECTION,), EV_STOP_LINE_FORGOTTEN, MOVING_IN_LANE,
+               "the line was not seen again while the camera must still see it: a false sighting (something "
+               "red), forgotten; back to the lane (and to FOLLOWING, the leader in view)"),
     Transition((MOVING_IN_LANE,), EV_LEADER_SEEN, FOLLOWING, "a tracker sees the leader"),
     Transition((FOLLOWING,), EV_LEADER_UNSEEN, MOVING_IN_LANE, "leader out of view for the grace time"),
 )
