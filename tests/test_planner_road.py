@@ -298,7 +298,7 @@ def test_the_lane_guard_holds_through_its_estimates_confidence_flicker():
     # and 5-12 cm right of its centre, had estimates saying so at confidence 0.53-0.72 from frame to frame. Held
     # only by estimates as good as those that engage it (0.6), the guard steered one frame in two; the trail
     # steered the rest and the follower left the road.
-    p = planner()
+    p = planner("trail.lane_guard_hold_confidence=0.4")  # opt-in since 8666fea (defaults.yaml says why)
     law = p.law
     tp = p.p.trail
 

@@ -222,15 +222,20 @@ trail:
   # line (realistic suite, robotarium2 and regress_4way_adam seed 11).
   lane_guard_m: 0.06
   lane_release_m: 0.03
-  # Engaged by an estimate this confident, held by one down to lane_guard_hold_confidence: confidence flickers
+  # Engaged by an estimate this confident, held (opt-in) by one down to lane_guard_hold_confidence: confidence flickers
   # across one threshold from frame to frame (udem1 seed 12: 0.72, 0.59, 0.63, 0.66, 0.70, 0.53), and at 0.6 to
   # hold as well the trail and the PID took turns at the wheel and the follower left the road. Not 0.5 to
   # engage: in the realistic suite at ed200f8 (frames turning <= straight_max_radps, the look-ahead off by
   # lane_guard_m or more) curve estimates of 0.5-0.6 that said so had us near the centre 43 % of the time
   # (265 of 622; >= 0.6: 27 %, 147 of 554), and on ETH_small_intersect seed 11 one such (3 cm left, 23 deg
   # left, truth on the centre line) engaged the guard, which steered hard right and off the road.
+  # The hold is off by default (0.6, the engage threshold): on the whole realistic suite at 8666fea the hold at 0.4
+  # was no better (80.3 % in band against 80.8 % without, 4 episodes better, 8 worse), and with it
+  # loop_dyn_duckiebots s11 took a path where DOLO's oncoming-robot lock (docs/dolo_tracker.md) hit twice, while
+  # udem1 s12, which it was for, left the road for 1.2 s; at 0.6 both are back to 0 collisions and 0.4 s
+  # (runs/hold06).
   lane_guard_confidence: 0.6
-  lane_guard_hold_confidence: 0.4
+  lane_guard_hold_confidence: 0.6
   # ... while we drive straight only (driving.straight_max_radps): in a bend (the trail round it) the lane's
   # direction turns under us and the straight look-ahead error misreads it. With estimates on sharp bends
   # (lane fit.retry_starts) the guard steered left in a right bend and off the road (ETH_small_intersect s12).
