@@ -21,12 +21,10 @@ from typing import Optional
 
 import numpy as np
 
+from benchmarks.association_replay import LEADER_IOU, _box
 from services.tracker.association import iou
-from shared import schema
 from shared.geometry import wrap_angle
 from tools.eval import episode as episode_mod
-
-LEADER_IOU = 0.3  # as benchmarks/association_replay.py: this overlap with the true leader box is the leader
 
 
 @dataclass(frozen=True)
@@ -34,10 +32,6 @@ class LeaderError:
     cut: bool  # the box touches the image's left or right side
     position_m: float  # ground point to the truth's leader centre
     yaw_deg: float  # |yaw - the truth's relative yaw|
-
-
-def _box(b: schema.Box) -> np.ndarray:
-    return np.array([b.x0, b.y0, b.x1, b.y1], float)
 
 
 def leader_errors(episode: episode_mod.Episode, edge_px: float = 1.0, tracker: str = "dolo") -> list[LeaderError]:
