@@ -63,7 +63,8 @@ class Planner:
         rp = params.robot
         self.odom = Odometry(Actuator(rp.delay_s, rp.tau_v_s, rp.tau_w_s))
         # The camera's place is set below, or by the first CameraInfo; no fix is placed before (step stops).
-        self.trail = LeaderTrail(0.0, params.trail.spacing_m, params.trail.max_age_s)
+        self.trail = LeaderTrail(0.0, params.trail.spacing_m, params.trail.max_age_s,
+                                 bridge_m=params.trail.bridge_m)
         self.camera_forward_m: Optional[float] = None
         self.obstacles = ObstacleChecks(params.obstacles)
         if camera_forward_m is not None:

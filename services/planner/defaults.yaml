@@ -217,6 +217,10 @@ trail:
   extend_after_s: 0.1         # leader unseen this long part-way round a bend: finish the bend for it
   bend_min_deg: 20.0          # heading change along the trail that means "in a bend"
   bend_run_out_m: 0.3         # straight after the completed bend
+  # The leader seen again after its bend was completed for it: where the guess passes this close to the new
+  # fix, the guess up to there is kept to steer round (else all of it goes, and pure pursuit cuts across
+  # from our last fixes before the bend to the new one beyond it).
+  bridge_m: 0.10
   # The trail steers inside the lane; a good lane estimate keeps us in it. Where one (status ok, this
   # confident) puts the look-ahead point (lane.lookahead_m ahead, as the lane PID steers it at or below
   # lane.schedule_mps) this far off the lane centre, the lane PID steers instead, until it is back within

@@ -196,6 +196,7 @@ class Trail(_Group):
     extend_after_s: float
     bend_min_deg: float
     bend_run_out_m: float
+    bridge_m: float
     lane_guard_m: float
     lane_release_m: float
     lane_guard_confidence: float
