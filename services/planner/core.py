@@ -210,9 +210,7 @@ class Planner:
         if along is None or speed is None:
             return None
         gap_m, fix_t = along
-        along_m = max(gap_m + speed * (now - fix_t), leader.distance_m)
-        weight = self.p.gap.bend_straight_weight
-        return (1.0 - weight) * along_m + weight * leader.distance_m, speed
+        return max(gap_m + speed * (now - fix_t), leader.distance_m), speed
 
     def _standing_leader_gap(self, now: float, pose: Pose) -> Optional[float]:
         """In the lane (not at an intersection), out of view for at most ``leader.standing_hold_s`` after it was

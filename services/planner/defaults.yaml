@@ -57,10 +57,6 @@ gap:
   # it blind (loop_obstacles, loop_dyn_duckiebots). On a straight the two are the same, and the filter's
   # rate answers a braking leader sooner. "Too close" is always the straight line.
   along_trail_in_bends: true
-  # ... but not the trail alone: the gap is scored (and is safe) in a straight line, camera to the leader's
-  # rear, and round a tight bend that chord is 0.31-0.35 m when the trail's gap is 0.45 (below the band).
-  # The gap held in a bend is this blend of the two: 0 the trail's alone, 0.5 their mean (both in band).
-  bend_straight_weight: 0.0
   # At an intersection (a stop line in view within the last second) a leader turned trail.bend_min_deg or
   # more is crossing it: its straight-line gap closes as it turns, which reads as a leader braking. On,
   # FOLLOWING keeps rolling at speed.approach_min_mps then, as APPROACHING_INTERSECTION does, unless the

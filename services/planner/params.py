@@ -90,7 +90,6 @@ class Gap(_Group):
     resume_m: float
     too_close_fresh_s: float
     along_trail_in_bends: bool
-    bend_straight_weight: float
     roll_behind_turning_leader: bool
     standstill_m: float
     stop_time_s: float
