@@ -22,7 +22,10 @@ class MarkerSpec:
 
 @dataclass(frozen=True)
 class GapSpec:
-    """The following gap: camera to the leader's rear, along the lane."""
+    """The following gap: camera to the leader's rear (its marker), in a straight line, as the trackers
+    measure it and the sim scores it. On a straight that is the distance along the lane; round a bend it is
+    the chord, shorter: the planner holds the gap along the leader's trail there (gap.along_trail_in_bends)
+    and the chord comes out 0.31-0.35 m, below the band, when the trail's gap is 0.45."""
 
     target_m: float = 0.45
     band_m: float = 0.10  # "in band" is target +/- band

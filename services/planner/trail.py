@@ -129,8 +129,8 @@ class LeaderTrail:
         del self.points[:keep_from]
 
     def gap_along(self, pose: Pose, step_m: float = 0.05, max_ratio: float = 1.5) -> Optional[tuple[float, float]]:
-        """(camera to the leader's last fix along the trail it drove, that fix's time): the gap "along the
-        lane" (GapSpec) when it was last seen.
+        """(camera to the leader's last fix along the trail it drove, that fix's time): the gap along the
+        lane when it was last seen (GapSpec's straight line is shorter in a bend).
 
         Walked in ``step_m`` pieces, so the measurement's frame-to-frame scatter does not add length; the
         bend extension's guesses beyond the last fix are not walked. None when no fix is ahead of the
