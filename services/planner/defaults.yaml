@@ -215,8 +215,13 @@ trail:
   bend_run_out_m: 0.3         # straight after the completed bend
   # The leader seen again after its bend was completed for it: where the guess passes this close to the new
   # fix, the guess up to there is kept to steer round (else all of it goes, and pure pursuit cuts across
-  # from our last fixes before the bend to the new one beyond it).
-  bridge_m: 0.10
+  # from our last fixes before the bend to the new one beyond it). A fix seen again after a bend is often
+  # 0.1-0.2 m off the guess: DOLO places a robot cut by the image's side 6-14 cm off, and the guess starts
+  # from such fixes. At 0.10 pure pursuit cut across a right bend at catch-up speed towards a robot in
+  # the oncoming lane taken for the leader (0.14 m off the guess), 0.1 m into that lane, and met it
+  # (realistic, loop_dyn_duckiebots seed 12); at 0.20 it kept round the bend, no collision (runs/bridge20:
+  # six episodes, udem1 s12's 0.4 s off the road gone too, in band within 0.6 points but that one).
+  bridge_m: 0.20
   # The trail steers inside the lane; a good lane estimate keeps us in it. Where one (status ok, this
   # confident) puts the look-ahead point (lane.lookahead_m ahead, as the lane PID steers it at or below
   # lane.schedule_mps) this far off the lane centre, the lane PID steers instead, until it is back within

@@ -30,7 +30,7 @@ class _Point:
 
 class LeaderTrail:
     def __init__(self, camera_forward_m: float, spacing_m: float = 0.01, max_age_s: float = 8.0,
-                 max_points: int = 400, bridge_m: float = 0.10):
+                 max_points: int = 400, bridge_m: float = 0.20):
         self.camera_forward_m = camera_forward_m
         self.bridge_m = bridge_m
         self.spacing_m = spacing_m
