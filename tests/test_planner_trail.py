@@ -6,6 +6,7 @@ import math
 
 import pytest
 
+from services.planner import params as planner_params
 from services.planner.trail import LeaderTrail
 from shared.odometry import Actuator, Odometry, Pose
 
@@ -109,6 +110,40 @@ def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_be
     assert trail.curvature(here, 0.25) < -0.8 / r
     gap, _ = trail.gap_along(here)
     assert gap > math.hypot(lx, ly) + 0.03  # along the bend, longer than the straight line
+
+
+def early_bend_trail(r: float, bridge_m: float) -> LeaderTrail:
+    """0.3 m straight along x, then the first 25 degrees of a right bend of radius r (where the leader left the
+    view), seen from the origin."""
+    trail = LeaderTrail(camera_forward_m=0.0, bridge_m=bridge_m)
+    me = Pose(0.0, 0.0, 0.0)
+    pts = [(0.05 + 0.01 * i, 0.0, 0.0) for i in range(26)]
+    for i in range(1, 6):
+        a = math.radians(25) * i / 5
+        pts.append((0.3 + r * math.sin(a), -(r - r * math.cos(a)), -a))
+    for t, (x, y, h) in enumerate(pts):
+        trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
+    return trail
+
+
+@pytest.mark.parametrize("off_m, kept", [(0.05, True), (0.15, True), (0.25, False)])
+def test_a_leader_seen_again_a_little_off_its_completed_bend_keeps_the_bend_to_steer_round(off_m, kept):
+    # realistic, loop_dyn_duckiebots seed 12: the leader left the view 25 deg into a tight right bend; a fix
+    # beyond the bend came 0.14 m outside the guess (DOLO places a robot cut by the image's side 6-14 cm off,
+    # and the guess starts from such fixes). With the guess dropped (bridge 0.10) pure pursuit from the bend's
+    # start aimed straight at the new fix, cut across and took the follower 0.1 m into the oncoming lane.
+    r = 0.175
+    trail = early_bend_trail(r, planner_params.load().trail.bridge_m)
+    assert trail.extend_through_bend(40.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
+    here = Pose(0.25, 0.0, 0.0)  # just short of the bend
+    trail.prune(41.0, here)
+    lx, ly = here.to_local(0.3 + r + off_m, -r - 0.2)  # 0.2 m down the exit road, off_m outside it
+    trail.add(42.0, here, math.hypot(lx, ly), math.atan2(ly, lx), -math.pi / 2)
+    assert any(p.synthetic for p in trail.points) is kept
+    if kept:
+        assert trail.curvature(here, 0.25) < -3.5  # round the bend (straight at the fix: -2.7 for 0.15 m off)
+    else:
+        assert trail.curvature(here, 0.25) > -2.5  # too far off for the guess to be the road: it gives way
 
 
 def quarter_bend_trail(radius: float = 0.176, speed: float = 0.2, rate: float = 30.0) -> LeaderTrail:
