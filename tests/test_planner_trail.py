@@ -42,13 +42,15 @@ def test_pure_pursuit_on_a_straight_trail_steers_back_to_it():
     assert trail.target(me, 2.0) is None  # the trail does not reach that far
 
 
-def half_bend_trail(r: float, me: Pose) -> LeaderTrail:
-    """Straight ahead for 0.2 m, then 45 degrees of a right bend of radius r, seen from ``me``."""
-    trail = LeaderTrail(camera_forward_m=0.0)
-    pts = [(x, 0.0, 0.0) for x in [0.05 + 0.01 * i for i in range(16)]]
-    for i in range(1, 11):
-        a = (math.pi / 4) * i / 10
-        pts.append((0.2 + r * math.sin(a), -(r - r * math.cos(a)), -a))
+def begun_bend_trail(r: float, me: Pose, straight_m: float = 0.2, turned_deg: float = 45.0, arc_fixes: int = 10,
+                     **trail_args) -> LeaderTrail:
+    """Fixes 1 cm apart straight ahead from 0.05 to ``straight_m``, then ``arc_fixes`` over the first
+    ``turned_deg`` of a right bend of radius r (where the leader left the view), seen from ``me``."""
+    trail = LeaderTrail(camera_forward_m=0.0, **trail_args)
+    pts = [(0.05 + 0.01 * i, 0.0, 0.0) for i in range(round((straight_m - 0.05) / 0.01) + 1)]
+    for i in range(1, arc_fixes + 1):
+        a = math.radians(turned_deg) * i / arc_fixes
+        pts.append((straight_m + r * math.sin(a), -(r - r * math.cos(a)), -a))
     for t, (x, y, h) in enumerate(pts):
         trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
     return trail
@@ -57,7 +59,7 @@ def half_bend_trail(r: float, me: Pose) -> LeaderTrail:
 def test_a_vanished_leader_half_way_round_a_right_bend_is_completed_to_a_quarter_circle():
     r = 0.175
     me = Pose(0.0, 0.0, 0.0)
-    trail = half_bend_trail(r, me)
+    trail = begun_bend_trail(r, me)
     assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
     end = trail.points[-1]
     assert end.heading == pytest.approx(-math.pi / 2, abs=0.02)  # the bend finished at 90 degrees
@@ -96,7 +98,7 @@ def test_a_trail_begun_inside_a_bend_is_completed_from_our_own_heading():
 
 def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_bend_to_steer_round():
     r = 0.175
-    trail = half_bend_trail(r, Pose(0.0, 0.0, 0.0))
+    trail = begun_bend_trail(r, Pose(0.0, 0.0, 0.0))
     assert trail.extend_through_bend(30.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
     # We drive round the first part of the bend ourselves and the leader is seen again, 2 cm off the
     # guessed exit road, 0.2 m beyond the bend: the guessed bend between us and it stays.
@@ -112,20 +114,6 @@ def test_a_leader_seen_again_where_its_bend_was_completed_keeps_the_completed_be
     assert gap > math.hypot(lx, ly) + 0.03  # along the bend, longer than the straight line
 
 
-def early_bend_trail(r: float, bridge_m: float) -> LeaderTrail:
-    """0.3 m straight along x, then the first 25 degrees of a right bend of radius r (where the leader left the
-    view), seen from the origin."""
-    trail = LeaderTrail(camera_forward_m=0.0, bridge_m=bridge_m)
-    me = Pose(0.0, 0.0, 0.0)
-    pts = [(0.05 + 0.01 * i, 0.0, 0.0) for i in range(26)]
-    for i in range(1, 6):
-        a = math.radians(25) * i / 5
-        pts.append((0.3 + r * math.sin(a), -(r - r * math.cos(a)), -a))
-    for t, (x, y, h) in enumerate(pts):
-        trail.add(float(t), me, math.hypot(x, y), math.atan2(y, x), h)
-    return trail
-
-
 @pytest.mark.parametrize("off_m, kept", [(0.05, True), (0.15, True), (0.25, False)])
 def test_a_leader_seen_again_a_little_off_its_completed_bend_keeps_the_bend_to_steer_round(off_m, kept):
     # realistic, loop_dyn_duckiebots seed 12: the leader left the view 25 deg into a tight right bend; a fix
@@ -133,7 +121,8 @@ def test_a_leader_seen_again_a_little_off_its_completed_bend_keeps_the_bend_to_s
     # and the guess starts from such fixes). With the guess dropped (bridge 0.10) pure pursuit from the bend's
     # start aimed straight at the new fix, cut across and took the follower 0.1 m into the oncoming lane.
     r = 0.175
-    trail = early_bend_trail(r, planner_params.load().trail.bridge_m)
+    trail = begun_bend_trail(r, Pose(0.0, 0.0, 0.0), straight_m=0.3, turned_deg=25.0, arc_fixes=5,
+                             bridge_m=planner_params.load().trail.bridge_m)
     assert trail.extend_through_bend(40.0, {"LEFT": 0.41, "RIGHT": r}, math.radians(20), 0.3)
     here = Pose(0.25, 0.0, 0.0)  # just short of the bend
     trail.prune(41.0, here)
